@@ -39,7 +39,7 @@ import numpy as np
 
 from ..errors import SceneError
 
-__all__ = ["ALLOWED_DISTS", "default_priors", "make_prior"]
+__all__ = ["ALLOWED_DISTS", "CONSTITUTIVE_PRIORS", "default_priors", "draw_prior", "make_prior"]
 
 ALLOWED_DISTS = {
     "LogNormal": ("mu", "sigma"), "Normal": ("mu", "sigma"), "HalfNormal": ("sigma",),
@@ -94,3 +94,77 @@ def make_prior(name: str, spec: dict, dims=None, source: str | None = None):
     # np.float64: PyTensor would make a float32 constant of a Python float that float32
     # holds exactly (1.5), costing ~1e-8 in the log-density
     return getattr(pm, dist)(name, **{k: np.float64(v) for k, v in spec.items()}, dims=dims)
+
+
+CONSTITUTIVE_PRIORS = {
+    "G0": {"dist": "LogNormal", "mu": math.log(300.0), "sigma": 0.7},
+    "mu": {"dist": "TruncatedNormal", "mu": 0.2, "sigma": 0.1, "lower": 0.0, "upper": 0.45},
+    "lam": {"dist": "LogNormal", "mu": math.log(0.4), "sigma": 1.0},
+    "M": {"dist": "TruncatedNormal", "mu": 1.4, "sigma": 0.2, "lower": 0.9, "upper": 2.0},
+    "N": {"dist": "LogNormal", "mu": math.log(3.0), "sigma": 2.5},
+    "e_cs_ref": {"dist": "TruncatedNormal", "mu": 0.7, "sigma": 0.3, "lower": 0.05,
+                 "upper": 2.5},
+    "a": {"dist": "LogNormal", "mu": 0.0, "sigma": 0.7},
+    "b": {"dist": "LogNormal", "mu": math.log(2000.0), "sigma": 1.5},
+    "m": {"dist": "LogNormal", "mu": math.log(0.5), "sigma": 0.8},
+    "d0": {"dist": "LogNormal", "mu": math.log(1.5), "sigma": 0.7},
+    "n": {"dist": "LogNormal", "mu": 0.0, "sigma": 0.7},
+    "H0": {"dist": "LogNormal", "mu": math.log(0.4), "sigma": 0.8},
+    "sigma_q": {"dist": "HalfNormal", "sigma": 0.05},
+    "sigma_eps_v": {"dist": "HalfNormal", "sigma": 0.05},
+    "sigma_u": {"dist": "HalfNormal", "sigma": 0.05},
+    "sigma_e": {"dist": "HalfNormal", "sigma": 0.01},
+}
+"""Default priors of the 12 constitutive parameters (table 8.1 names) and the noise.
+
+Physical bounds and 95 % bands (the scene overrides any of them, and should for
+``N``, which ranges from ~2 for rockfill to ~1e5 for Cambria sand in the double-log
+form):
+
+==========  =====================================  ===========================================
+parameter   default prior                          bound / central 95 %
+==========  =====================================  ===========================================
+G0          LogNormal(ln 300, 0.7)                 > 0; 76 - 1190 (Richart constant, -)
+mu          TruncatedNormal(0.2, 0.1, 0, 0.45)     Poisson ratio in (0, 0.45); K finite
+lam         LogNormal(ln 0.4, 1.0)                 > 0; 0.056 - 2.8 (double-log lambda)
+M           TruncatedNormal(1.4, 0.2, 0.9, 2.0)    phi_cs from 23 deg to 49 deg
+N           LogNormal(ln 3, 2.5)                   > 0; 0.02 - 400 (e of the LCL at 1 kPa)
+e_cs_ref    TruncatedNormal(0.7, 0.3, 0.05, 2.5)   void ratio, below the 2.97 of Richart's G
+a           LogNormal(0, 0.7)                      > 0; 0.25 - 3.9
+b           LogNormal(ln 2000, 1.5)                > 0; 106 - 38000 kPa (plastic work scale)
+m           LogNormal(ln 0.5, 0.8)                 > 0; 0.10 - 2.4
+d0          LogNormal(ln 1.5, 0.7)                 > 0; 0.38 - 5.9
+n           LogNormal(0, 0.7)                      > 0; 0.25 - 3.9
+H0          LogNormal(ln 0.4, 0.8)                 > 0; 0.08 - 1.9
+sigma_q     HalfNormal(0.05)                       noise sd / the test's peak |q|
+sigma_eps_v HalfNormal(0.05)                       noise sd / the test's peak |eps_v|
+sigma_u     HalfNormal(0.05)                       noise sd / the test's peak |u|
+sigma_e     HalfNormal(0.01)                       noise sd of void ratio (absolute)
+==========  =====================================  ===========================================
+"""
+
+
+def draw_prior(spec: dict, rng: np.random.Generator, size: int) -> np.ndarray:
+    """``size`` draws of one prior spec (same distributions as :func:`make_prior`), NumPy."""
+    from scipy import stats
+
+    spec = dict(spec)
+    dist = spec.pop("dist")
+    if dist == "LogNormal":
+        return np.exp(rng.normal(spec["mu"], spec["sigma"], size))
+    if dist == "Normal":
+        return rng.normal(spec["mu"], spec["sigma"], size)
+    if dist == "HalfNormal":
+        return np.abs(rng.normal(0.0, spec["sigma"], size))
+    if dist == "Gamma":
+        return rng.gamma(spec["alpha"], 1.0 / spec["beta"], size)
+    if dist == "Beta":
+        return rng.beta(spec["alpha"], spec["beta"], size)
+    if dist == "Uniform":
+        return rng.uniform(spec["lower"], spec["upper"], size)
+    if dist == "TruncatedNormal":
+        lo = (spec["lower"] - spec["mu"]) / spec["sigma"]
+        hi = (spec["upper"] - spec["mu"]) / spec["sigma"]
+        return stats.truncnorm.rvs(lo, hi, loc=spec["mu"], scale=spec["sigma"], size=size,
+                                   random_state=rng)
+    raise SceneError(f"prior 'dist' must be one of {sorted(ALLOWED_DISTS)}, got {dist!r}")
