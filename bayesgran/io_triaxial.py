@@ -34,8 +34,14 @@ empty).
 
 Isotropic compression files
 ---------------------------
-Columns ``e`` (void ratio, in (0, 3)), ``p_kPa`` (mean stress, kPa, > 0) and the
-optional ``test`` label, with the same conventions.
+Columns ``e`` (void ratio, in (0, 3)), ``p_kPa`` (mean stress, kPa, > 0), the
+optional ``e_init`` (void ratio before compression, at p = 0, in (0, 3), one value per
+test) and the optional ``test`` label, with the same conventions::
+
+    test,e_init,e,p_kPa
+    ICL1,0.80,0.78,50
+    ICL1,0.80,0.76,100
+    ICL1,0.80,0.71,200
 
 Every test needs at least 3 points. Unknown columns, a quantity named without its
 unit (``q``) or in another unit (``q_MPa``), and one quantity given twice in two
@@ -69,7 +75,7 @@ _TRIAXIAL = {"test": "test", "drainage": "drainage", "p0_kpa": "p0_kPa",
              "e_init": "e_init", "axial_strain": "axial_strain",
              "axial_strain_pct": "axial_strain_pct", "q_kpa": "q_kPa", "eps_v": "eps_v",
              "eps_v_pct": "eps_v_pct", "u_kpa": "u_kPa"}
-_ISOTROPIC = {"test": "test", "e": "e", "p_kpa": "p_kPa"}
+_ISOTROPIC = {"test": "test", "e_init": "e_init", "e": "e", "p_kpa": "p_kPa"}
 
 # quantity stem -> accepted spellings (checked in this order: longest stems first)
 _STEMS = (("axial_strain", ("axial_strain", "axial_strain_pct"), "a fraction or percent"),
@@ -142,7 +148,8 @@ class IsotropicTest:
     name : str
         The ``test`` label, or the file stem.
     metadata : dict
-        ``header``: the ``#`` comment lines of the file.
+        ``e_init`` (void ratio before compression, at p = 0) if given, and ``header``:
+        the ``#`` comment lines of the file.
     path : str, optional
         The file read.
     """
@@ -329,13 +336,7 @@ def read_triaxial_csv(path: str | os.PathLike) -> list[TriaxialTest]:
         if p0 <= 0:
             f.fail(f"confining pressure must be > 0 (got {text} kPa)", line0,
                    f.name_of("p0_kpa"))
-        metadata = {"header": f.header}
-        if "e_init" in f.index:
-            text, line0 = f.constant(rows, "e_init", "initial void ratio e_init")
-            if text:
-                e0 = f.number(rows[0][1], "e_init", line0, "initial void ratio")
-                _check_void_ratio(f, e0, text, line0, "e_init")
-                metadata["e_init"] = e0
+        metadata = {"header": f.header, **_initial_void_ratio(f, rows)}
         if drained and volume is None:
             f.fail("drained test requires volumetric strain: add an eps_v column "
                    "(fraction) or eps_v_pct", rows[0][0], "eps_v")
@@ -370,7 +371,7 @@ def read_triaxial_csv(path: str | os.PathLike) -> list[TriaxialTest]:
 
 def read_isotropic_csv(path: str | os.PathLike) -> list[IsotropicTest]:
     """Read and validate a CSV file of isotropic compression tests (``e``, ``p_kPa``,
-    optional ``test``).
+    optional ``e_init`` and ``test``).
 
     Returns
     -------
@@ -388,6 +389,7 @@ def read_isotropic_csv(path: str | os.PathLike) -> list[IsotropicTest]:
     stem = os.path.splitext(os.path.basename(f.path))[0]
     tests = []
     for name, rows in f.groups(stem):
+        metadata = {"header": f.header, **_initial_void_ratio(f, rows)}
         e, p = [], []
         for line, cells in rows:
             e.append(f.number(cells, "e", line, "void ratio"))
@@ -397,8 +399,7 @@ def read_isotropic_csv(path: str | os.PathLike) -> list[IsotropicTest]:
                 f.fail(f"mean stress must be > 0 (got {f.cell(cells, 'p_kpa')} kPa)", line,
                        f.name_of("p_kpa"))
         f.enough(rows, name, "p_kpa")
-        tests.append(IsotropicTest(np.array(e), np.array(p), name, {"header": f.header},
-                                   f.path))
+        tests.append(IsotropicTest(np.array(e), np.array(p), name, metadata, f.path))
     return tests
 
 
@@ -410,6 +411,18 @@ def _strain(f: _File, cells, key: str, line: int, label: str) -> float:
         f.fail(f"{label} {f.cell(cells, key)} > 1 looks like percent; name the column "
                f"{f.name_of(key)}_pct or give a fraction", line, f.name_of(key))
     return value
+
+
+def _initial_void_ratio(f: _File, rows) -> dict:
+    """``{"e_init": value}`` of one test if the file gives it (constant, in (0, 3))."""
+    if "e_init" not in f.index:
+        return {}
+    text, line0 = f.constant(rows, "e_init", "initial void ratio e_init")
+    if not text:
+        return {}
+    e0 = f.number(rows[0][1], "e_init", line0, "initial void ratio")
+    _check_void_ratio(f, e0, text, line0, "e_init")
+    return {"e_init": e0}
 
 
 def _check_void_ratio(f: _File, value: float, text: str, line: int, key: str) -> None:

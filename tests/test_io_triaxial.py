@@ -90,6 +90,20 @@ def test_isotropic_file():
     assert isinstance(test, IsotropicTest) and test.name == "isotropic"
     np.testing.assert_array_equal(test.e, [0.80, 0.76, 0.71, 0.66])
     np.testing.assert_array_equal(test.p_kPa, [50, 100, 200, 400])
+    assert "e_init" not in test.metadata
+
+
+ISO_HEAD = "test,e_init,e,p_kPa"
+ISO_GOOD = ["A,0.85,0.80,50", "A,0.85,0.76,100", "A,0.85,0.71,200"]
+
+
+def test_isotropic_initial_void_ratio(tmp_path):
+    rows = [*ISO_GOOD, "B,0.9,0.84,50", "B,0.9,0.80,100", "B,0.9,0.75,200"]
+    a, b = read_isotropic_csv(write(tmp_path, table(*rows, header="Test,E_init,e,p_kPa")))
+    assert (a.name, b.name) == ("A", "B")
+    assert a.metadata["e_init"] == 0.85 and b.metadata["e_init"] == 0.9
+    np.testing.assert_array_equal(b.e, [0.84, 0.80, 0.75])
+    assert a.metadata["header"] == ()
 
 
 # ---------------------------------------------------------------- one test per rule
@@ -136,6 +150,25 @@ def test_initial_void_ratio_range(tmp_path, e0):
 def test_isotropic_void_ratio_range(tmp_path):
     refuse(tmp_path, "e,p_kPa\n0.8,50\n3.5,100\n0.7,200\n", "(0, 3)", line=3, column="e",
            reader=read_isotropic_csv)
+
+
+def test_isotropic_initial_void_ratio_constant_within_test(tmp_path):
+    rows = [*ISO_GOOD[:2], ISO_GOOD[2].replace("0.85", "0.86")]
+    refuse(tmp_path, table(*rows, header=ISO_HEAD), "constant within a test", "e_init",
+           line=4, column="e_init", reader=read_isotropic_csv)
+
+
+@pytest.mark.parametrize("e0", ["0", "3.2", "-0.1"])
+def test_isotropic_initial_void_ratio_range(tmp_path, e0):
+    rows = [r.replace("0.85", e0) for r in ISO_GOOD]
+    refuse(tmp_path, table(*rows, header=ISO_HEAD), "(0, 3)", line=2, column="e_init",
+           reader=read_isotropic_csv)
+
+
+def test_isotropic_initial_void_ratio_not_a_number(tmp_path):
+    rows = [r.replace("0.85", "dense") for r in ISO_GOOD]
+    refuse(tmp_path, table(*rows, header=ISO_HEAD), "'dense' is not a number", line=2,
+           column="e_init", reader=read_isotropic_csv)
 
 
 def test_isotropic_pressure_positive(tmp_path):
