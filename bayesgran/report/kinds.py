@@ -89,16 +89,27 @@ def _markov_figures(idata, out_dir):
     return [("PSD after 1D compression", _png(fig, out_dir, "psd_evolution"))]
 
 
+def _triaxial_figures(idata, out_dir):
+    from .triaxial import triaxial_sections
+
+    return triaxial_sections(idata, out_dir)
+
+
 def build_kind_report(idata, out_dir, title: str | None = None) -> Path:
-    """Write ``out_dir/report.html`` (+ figures/) for a weibull, breakage_matrix or markov
-    result; returns the path of the report."""
+    """Write ``out_dir/report.html`` (+ figures/) for a weibull, breakage_matrix, markov
+    or triaxial result; returns the path of the report."""
     out_dir = Path(out_dir)
     kind = idata.posterior.attrs["scene_kind"]
-    params = [p for p in _PARAMS[kind] if p in idata.posterior]
+    if kind == "triaxial":
+        from .triaxial import triaxial_params
+
+        params = triaxial_params(idata)
+    else:
+        params = [p for p in _PARAMS[kind] if p in idata.posterior]
     if kind == "breakage_matrix":
         params += sorted(v for v in idata.posterior if v.startswith("theta_row"))
     figures = {"weibull": _weibull_figures, "breakage_matrix": _matrix_figures,
-               "markov": _markov_figures}[kind](idata, out_dir)
+               "markov": _markov_figures, "triaxial": _triaxial_figures}[kind](idata, out_dir)
     summary = az.summary(idata, var_names=params, hdi_prob=0.9)
     flagged = summary[(summary["r_hat"] > 1.01) | (summary["ess_bulk"] < 400)]
     names = params[:6]
