@@ -18,6 +18,10 @@ def load_data(scene):
     if scene.kind == "weibull":
         from .io_crushing import read_crushing_csv
         return read_crushing_csv(scene.data_path)
+    if scene.kind == "triaxial":
+        from .io_triaxial import read_isotropic_csv, read_triaxial_csv
+        iso = read_isotropic_csv(scene.isotropic_path) if scene.isotropic_path else []
+        return read_triaxial_csv(scene.data_path), iso
     if scene.kind == "breakage_matrix":
         from .evolution.matrix import read_breakage_matrices, read_mixtures
         matrices = read_breakage_matrices(scene.data_path)
@@ -47,6 +51,9 @@ def check_model(scene, data) -> None:
     elif scene.kind == "breakage_matrix":
         from .inference.matrix import build_breakage_matrix_model
         build_breakage_matrix_model(data[0], concentration=scene.kind_spec["concentration"])
+    elif scene.kind == "triaxial":
+        from .inference.triaxial import build_triaxial_model, programme
+        build_triaxial_model(programme(*data), _triaxial_spec(scene), str(scene.path))
     else:
         from .inference.markov import build_markov_model
         build_markov_model(data, scene.kind_spec, str(scene.data_path))
@@ -61,8 +68,23 @@ def calibrate(scene, data, sampler):
         from .inference.matrix import calibrate_breakage_matrix
         idata = calibrate_breakage_matrix(data[0], data[1], sampler,
                                           concentration=scene.kind_spec["concentration"])
+    elif scene.kind == "triaxial":
+        from .inference.triaxial import calibrate_triaxial, read_truth
+        ks = scene.kind_spec
+        truth = (read_truth(ks["truth_path"], ks["truth_material"])
+                 if ks["truth_path"] else None)
+        idata = calibrate_triaxial(data[0], data[1], _triaxial_spec(scene), sampler,
+                                   ks["nuts_sampler"], ks["predictive_draws"], truth,
+                                   str(scene.path))
     else:
         from .inference.markov import calibrate_markov
         idata = calibrate_markov(data, scene.kind_spec, sampler, str(scene.data_path))
     idata.posterior.attrs["scene_kind"] = scene.kind
     return idata
+
+
+def _triaxial_spec(scene):
+    from .inference.triaxial_spec import TriaxialSpec
+    ks = scene.kind_spec
+    return TriaxialSpec(free=ks["free"], fixed=ks["fixed"], priors=ks["priors"],
+                        rtol=ks["rtol"], atol=ks["atol"], max_steps=ks["max_steps"])

@@ -81,7 +81,8 @@ __all__ = ["Scene", "load_scene"]
 
 _SCHEMA = {
     "scene": {"name": str, "description": str, "kind": str},
-    "data": {"path": str, "samples": list, "mixtures": str, "replicates": list},
+    "data": {"path": str, "samples": list, "mixtures": str, "replicates": list,
+             "isotropic": str},
     "model": {"psd": str, "shared": list, "dmax_mm": float, "fredlund_dm_mm": float},
     "likelihood": {"kind": str, "resolution": float, "noise_per_sample": bool},
     "priors": None,  # free-form: parameter name -> prior spec, checked when the model is built
@@ -96,6 +97,9 @@ _SCHEMA = {
     "matrix": {"concentration": str},
     "markov": {"d_min_mm": float, "d_max_mm": float, "d0_mm": float, "e0": float, "xi": float,
                "k_c": float, "infer_k_c": bool, "stress_column": str},
+    "triaxial": {"free": list, "fixed": dict, "rtol": float, "atol": float, "max_steps": int,
+                 "nuts_sampler": str, "predictive_draws": int, "truth_path": str,
+                 "truth_material": str},
     "output": {"dir": str},
 }
 KINDS = {  # scene kind: (its own section, the sections only PSD scenes take)
@@ -104,9 +108,11 @@ KINDS = {  # scene kind: (its own section, the sections only PSD scenes take)
     "breakage_matrix": ("matrix", ("model", "likelihood", "compare", "evolution", "indices",
                                    "priors")),
     "markov": ("markov", ("model", "likelihood", "compare", "evolution", "indices")),
+    "triaxial": ("triaxial", ("model", "likelihood", "compare", "evolution", "indices")),
 }
 """What a scene calibrates: PSD curves (default), crushing tests (Weibull strength),
-replicate breakage matrices, or PSDs after compression through the Markov chain."""
+replicate breakage matrices, PSDs after compression through the Markov chain, or
+triaxial and isotropic compression tests (the ch. 8 constitutive model; needs JAX)."""
 _LAW_KEYS = {"law": str, "per_group": bool, "fixed": dict, "priors": dict,
              "lambda_initial_from_rd": bool}
 
@@ -130,6 +136,7 @@ class Scene:
     kind_spec: object = None
     mixtures_path: Path | None = None
     replicates: tuple[str, ...] | None = None
+    isotropic_path: Path | None = None
 
 
 def _check_types(raw: dict, path: Path) -> None:
@@ -273,6 +280,9 @@ def _kind(raw: dict, path: Path) -> str:
     if kind != "breakage_matrix" and ({"mixtures", "replicates"} & set(data)):
         raise SceneError("mixtures and replicates are keys of breakage_matrix scenes", path,
                          "data")
+    if kind != "triaxial" and "isotropic" in data:
+        raise SceneError("isotropic (compression tests) is a key of triaxial scenes", path,
+                         "data.isotropic")
     return kind
 
 
@@ -292,6 +302,8 @@ def _kind_spec(kind: str, raw: dict, path: Path):
             raise SceneError(f"must be 'shared' or 'per_row', got {conc!r}", path,
                              "matrix.concentration")
         return {"concentration": conc}
+    if kind == "triaxial":
+        return _triaxial_spec(section, raw, path)
     from .inference.markov import MarkovSpec
     for key in ("d_min_mm", "d_max_mm", "d0_mm", "e0"):
         if key not in section:
@@ -308,6 +320,44 @@ def _kind_spec(kind: str, raw: dict, path: Path):
                       infer_k_c=section.get("infer_k_c", False),
                       stress_column=section.get("stress_column", "stress_kPa"),
                       priors=raw.get("priors", {}))
+
+
+def _triaxial_spec(section: dict, raw: dict, path: Path) -> dict:
+    """The [triaxial] section, checked without importing JAX (the spec is built later)."""
+    from .constitutive.model import PARAM_NAMES
+
+    free = _str_list(section.get("free", []), path, "triaxial.free", set(PARAM_NAMES))
+    fixed = section.get("fixed", {})
+    for name, value in fixed.items():
+        if name not in PARAM_NAMES:
+            raise SceneError(f"unknown parameter; the model has {list(PARAM_NAMES)}", path,
+                             f"triaxial.fixed.{name}")
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            raise SceneError(f"a fixed parameter is a number, got {value!r}", path,
+                             f"triaxial.fixed.{name}")
+    for key in ("rtol", "atol", "max_steps", "predictive_draws"):
+        _positive(section.get(key), path, f"triaxial.{key}")
+    sampler = section.get("nuts_sampler", "pymc")
+    if sampler not in ("pymc", "numpyro", "blackjax"):
+        raise SceneError(f"must be 'pymc', 'numpyro' or 'blackjax', got {sampler!r}", path,
+                         "triaxial.nuts_sampler")
+    if ("truth_path" in section) != ("truth_material" in section):
+        raise SceneError("give both truth_path and truth_material (or neither)", path,
+                         "triaxial.truth_path")
+    spec = {"free": free, "fixed": {k: float(v) for k, v in fixed.items()},
+            "priors": raw.get("priors", {}), "rtol": float(section.get("rtol", 1e-6)),
+            "atol": float(section.get("atol", 1e-9)),
+            "max_steps": int(section.get("max_steps", 10000)), "nuts_sampler": sampler,
+            "predictive_draws": int(section.get("predictive_draws", 200)),
+            "truth_path": (path.parent / section["truth_path"]).resolve()
+            if "truth_path" in section else None,
+            "truth_material": section.get("truth_material")}
+    from .inference.triaxial_spec import TriaxialSpec
+    try:
+        TriaxialSpec(free=spec["free"], fixed=spec["fixed"], priors=spec["priors"]).check(path)
+    except SceneError as exc:
+        raise SceneError(exc.rule, path, exc.key) from None
+    return spec
 
 
 def load_scene(path) -> Scene:
@@ -382,4 +432,6 @@ def load_scene(path) -> Scene:
         kind_spec=None if scene_kind == "psd" else _kind_spec(scene_kind, raw, path),
         mixtures_path=(path.parent / data["mixtures"]).resolve() if "mixtures" in data else None,
         replicates=None if "replicates" not in data else _str_list(
-            data["replicates"], path, "data.replicates"))
+            data["replicates"], path, "data.replicates"),
+        isotropic_path=(path.parent / data["isotropic"]).resolve() if "isotropic" in data
+        else None)

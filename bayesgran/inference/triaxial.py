@@ -1,0 +1,631 @@
+"""Bayesian calibration of the ch. 8 constitutive model on triaxial and isotropic tests.
+
+Model. A programme of strain-controlled triaxial tests (drained and undrained, each
+with its p0 and e_init) is integrated in one ``vmap`` call by the adaptive
+Dormand-Prince 5(4) scheme (:mod:`bayesgran.constitutive.adaptive`, default rtol
+1e-6, atol 1e-9: its error against the Radau reference is ~1e-6 in q, 1-2 orders
+below the noise of any laboratory curve, at ~1/10 of the work of the fixed-step RK2
+of the same accuracy), output at the recorded axial strains. Isotropic compression
+tests enter through the ICL (T8.4) in closed form: ``e(p) = N / ((p + p_ICL)/pr)^lam``
+with ``p_ICL = pr (N / e_init)^(1/lam)``.
+
+Noise model (documented, and matched by ``data/make_triaxial.py``): every recorded
+point is the model value plus independent Gaussian noise,
+
+* q (kPa): sd ``sigma_q * s_q``, with ``s_q`` the test's largest observed |q|;
+* eps_v (drained tests): sd ``sigma_eps_v * s_v``, ``s_v`` its largest observed |eps_v|;
+* u (undrained tests): sd ``sigma_u * s_u``, ``s_u`` its largest observed |u|;
+* e (isotropic tests): sd ``sigma_e`` (absolute).
+
+So one relative noise level per channel serves tests from 400 kPa to 70 MPa. The
+points of one curve are treated as independent given the model (a lab curve's
+residuals are correlated; the intervals are then somewhat too narrow, which the
+recovery study measures). ``log_likelihood`` holds one term per recorded point.
+
+Gradients. The adaptive loop is differentiable in forward mode only, so one call
+returns the outputs and their Jacobian with respect to the free parameters
+(``jax.jacfwd``: one batched pass with one tangent per free parameter), wrapped as a
+PyTensor Op whose gradient is ``J^T g`` (the Jacobian is an output of the same node,
+so the simulation runs once per logp-and-gradient evaluation) and, for the JAX
+samplers, as a ``jax.custom_vjp`` function of the same JAX code.
+
+Failures. A simulation whose status is not 0 (step limit, non-finite state or p <= 0,
+e.g. liquefaction) or whose Jacobian is not finite gives a log-likelihood of -inf
+through the ``simulation_failed`` potential; its outputs are the frozen finite state
+and its Jacobian is set to 0, so no NaN reaches the sampler. With the PyMC sampler
+every draw counts the failed simulations of its trajectory in ``sample_stats``
+(``simulation_failures``, next to ``simulations``); with the JAX samplers the total
+count of the run is in ``sample_stats.attrs``.
+
+Parameters. The 12 parameters of table 8.1 (:class:`~bayesgran.constitutive.Params`)
+are either free (a prior, default :data:`~bayesgran.inference.priors.CONSTITUTIVE_PRIORS`)
+or fixed at a value given by the scene. This module imports JAX.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp
+import numpy as np
+import pymc as pm
+import pytensor.tensor as pt
+from pytensor.graph.basic import Apply
+from pytensor.graph.op import Op
+
+from .._math import pytensor_namespace
+from ..constitutive import model as cm
+from ..constitutive.adaptive import simulate_programme_adaptive
+from ..errors import DataError, SceneError, SimulationError
+from .priors import CONSTITUTIVE_PRIORS, make_prior
+from .triaxial_spec import NOISE, TriaxialSpec
+
+__all__ = ["NOISE", "Programme", "TriaxialSpec", "build_triaxial_model", "programme",
+           "failure_counts"]
+
+@dataclass(frozen=True, eq=False)
+class Programme:
+    """A test programme as padded arrays (tests x points); ``mask`` marks real points.
+
+    p0 (kPa), e_init, drained, axial_strain (final e1 of each test), e1 (recorded axial
+    strains, padded with the last one), q (kPa), second (eps_v of drained tests, u in
+    kPa of undrained ones), scale_q / scale_second (largest observed magnitudes), and
+    the isotropic tests: iso_e_init, iso_p (kPa), iso_e, iso_mask.
+    """
+
+    names: tuple[str, ...]
+    p0: np.ndarray
+    e_init: np.ndarray
+    drained: np.ndarray
+    axial_strain: np.ndarray
+    e1: np.ndarray
+    mask: np.ndarray
+    q: np.ndarray
+    second: np.ndarray
+    scale_q: np.ndarray
+    scale_second: np.ndarray
+    iso_names: tuple[str, ...] = ()
+    iso_e_init: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    iso_p: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    iso_e: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    iso_mask: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+
+
+def _pad(rows: Sequence[np.ndarray], width: int, fill_last: bool) -> np.ndarray:
+    out = np.zeros((len(rows), width))
+    for i, r in enumerate(rows):
+        out[i, :r.size] = r
+        out[i, r.size:] = r[-1] if fill_last else 0.0
+    return out
+
+
+def _e_init(test, kind: str) -> float:
+    e0 = test.metadata.get("e_init")
+    if e0 is None:
+        raise DataError(f"{kind} test '{test.name}' has no e_init (the void ratio before "
+                        "isotropic compression, which places it on the ICL): add an "
+                        "e_init column", test.path)
+    return float(e0)
+
+
+def programme(tests, isotropic=()) -> Programme:
+    """Pack :class:`~bayesgran.io_triaxial.TriaxialTest` s (and isotropic tests)."""
+    if not tests:
+        raise DataError("no triaxial test to calibrate on")
+    width = max(len(t) for t in tests)
+    second = [t.eps_v if t.drained else t.u_kPa for t in tests]
+    for t, s in zip(tests, second):
+        for label, v in (("q_kPa", t.q_kPa), ("eps_v" if t.drained else "u_kPa", s)):
+            if not np.max(np.abs(v)) > 0:
+                raise DataError(f"test '{t.name}': {label} is zero at every point, so its "
+                                "noise scale (largest |value|) is zero", t.path)
+    iso = list(isotropic)
+    iso_width = max((len(t.e) for t in iso), default=0)
+    return Programme(
+        names=tuple(t.name for t in tests),
+        p0=np.array([t.p0_kPa for t in tests]),
+        e_init=np.array([_e_init(t, "triaxial") for t in tests]),
+        drained=np.array([t.drained for t in tests]),
+        axial_strain=np.array([t.axial_strain[-1] for t in tests]),
+        e1=_pad([t.axial_strain for t in tests], width, True),
+        mask=_pad([np.ones(len(t)) for t in tests], width, False).astype(bool),
+        q=_pad([t.q_kPa for t in tests], width, False),
+        second=_pad(second, width, False),
+        scale_q=np.array([np.max(np.abs(t.q_kPa)) for t in tests]),
+        scale_second=np.array([np.max(np.abs(s)) for s in second]),
+        iso_names=tuple(t.name for t in iso),
+        iso_e_init=np.array([_e_init(t, "isotropic") for t in iso]),
+        iso_p=_pad([t.p_kPa for t in iso], iso_width, True) if iso else np.zeros((0, 0)),
+        iso_e=_pad([t.e for t in iso], iso_width, False) if iso else np.zeros((0, 0)),
+        iso_mask=(_pad([np.ones(len(t.e)) for t in iso], iso_width, False).astype(bool)
+                  if iso else np.zeros((0, 0), bool)),
+    )
+
+
+# --- the simulator with its Jacobian ------------------------------------------------
+
+def _full_theta(x, spec: TriaxialSpec):
+    # scatter into one vector: building Params from Python constants for the fixed
+    # parameters makes jacfwd through the adaptive loop ~8x slower (measured)
+    base = jnp.asarray([spec.fixed.get(n, 0.0) for n in cm.PARAM_NAMES], dtype=jnp.float64)
+    idx = np.array([cm.PARAM_NAMES.index(n) for n in spec.free_in_order])
+    return cm.Params(*base.at[idx].set(x))
+
+
+def make_simulator(prog: Programme, spec: TriaxialSpec):
+    """The JAX function ``x -> (y, failed, J)`` of the free parameters ``x``.
+
+    ``y`` (2, tests, points): q and the second channel (eps_v or u) at the recorded
+    axial strains; ``failed``: number of tests whose simulation failed (float);
+    ``J`` = dy/dx (2, tests, points, n_free), 0 where the simulation failed. A
+    ``jax.custom_vjp`` whose backward pass is ``J^T g`` (forward-mode inside).
+    """
+    p0, e_init = jnp.asarray(prog.p0), jnp.asarray(prog.e_init)
+    strain, drained = jnp.asarray(prog.axial_strain), jnp.asarray(prog.drained)
+    e1 = jnp.asarray(prog.e1)
+
+    def outputs(x):
+        r = simulate_programme_adaptive(_full_theta(x, spec), p0, e_init, strain, drained,
+                                        e1_eval=e1, rtol=spec.rtol, atol=spec.atol,
+                                        max_steps=spec.max_steps)
+        y = jnp.stack([r.q, jnp.where(drained[:, None], r.eps_v, r.u)])
+        return y, (y, r.status)
+
+    def with_jacobian(x):
+        jac, (y, status) = jax.jacfwd(outputs, has_aux=True)(x)
+        bad = (status != 0) | ~jnp.all(jnp.isfinite(jac), axis=(0, 2, 3))
+        ok = ~jnp.any(bad) & jnp.all(jnp.isfinite(y))
+        jac = jnp.where(ok, jac, 0.0)
+        y = jnp.where(jnp.isfinite(y), y, 0.0)
+        failed = jnp.where(ok, 0.0, jnp.maximum(jnp.sum(bad), 1).astype(jnp.float64))
+        return y, failed, jac
+
+    @jax.custom_vjp
+    def simulate(x):
+        return with_jacobian(x)
+
+    def fwd(x):
+        out = with_jacobian(x)
+        return out, out[2]
+
+    def bwd(jac, cts):
+        ct_y = cts[0]
+        return (jnp.tensordot(ct_y, jac, axes=ct_y.ndim),)
+
+    simulate.defvjp(fwd, bwd)
+    return simulate
+
+
+# --- the PyTensor Op ------------------------------------------------------------------
+
+_COUNTS = {"simulations": 0, "failures": 0}
+"""Simulations run and failed in this process (per-draw deltas go to sample_stats)."""
+
+
+def failure_counts() -> dict[str, int]:
+    """A copy of this process's simulation counters."""
+    return dict(_COUNTS)
+
+
+class ProgrammeOp(Op):
+    """PyTensor Op: free parameters -> (y, failed, J) of :func:`make_simulator`.
+
+    Pickled (to the chain processes) as its programme and spec, rebuilt on arrival.
+    """
+
+    __props__ = ("key",)
+
+    def __init__(self, prog: Programme, spec: TriaxialSpec, key: int):
+        self.prog, self.spec, self.key = prog, spec, key
+        self.simulate = make_simulator(prog, spec)
+        self.jitted = jax.jit(self.simulate)
+        self.out_shape = (2,) + prog.mask.shape
+        self.n_free = len(spec.free_in_order)
+
+    def make_node(self, x):
+        x = pt.as_tensor_variable(x).astype("float64")
+        outs = [pt.tensor(dtype="float64", shape=self.out_shape), pt.dscalar(),
+                pt.tensor(dtype="float64", shape=self.out_shape + (self.n_free,))]
+        return Apply(self, [x], outs)
+
+    def perform(self, node, inputs, output_storage):
+        y, failed, jac = self.jitted(inputs[0])
+        failed = float(failed)
+        _COUNTS["simulations"] += 1
+        _COUNTS["failures"] += int(failed > 0)
+        output_storage[0][0] = np.asarray(y)
+        output_storage[1][0] = np.asarray(failed)
+        output_storage[2][0] = np.asarray(jac)
+
+    def grad(self, inputs, output_grads):
+        from pytensor.gradient import DisconnectedType
+
+        g = output_grads[0]
+        if isinstance(g.type, DisconnectedType):  # only `failed` is used downstream
+            return [pt.zeros_like(inputs[0])]
+        _, _, jac = self(inputs[0])
+        return [pt.tensordot(g, jac, axes=len(self.out_shape))]
+
+    def connection_pattern(self, node):
+        return [[True, False, False]]  # y depends on x; failed and J carry no gradient
+
+    def __reduce__(self):  # pickled to the chain processes: rebuild from the function
+        return (ProgrammeOp, (self.prog, self.spec, self.key))
+
+
+try:  # the JAX samplers (numpyro, blackjax) translate the graph to JAX
+    from pytensor.link.jax.dispatch import jax_funcify
+
+    @jax_funcify.register(ProgrammeOp)
+    def _programme_op_jax(op, **_):
+        def run(x):
+            y, failed, jac = op.simulate(x)
+            jax.debug.callback(_count_jax, failed)
+            return y, failed, jac
+
+        return run
+except ImportError:  # pragma: no cover - PyTensor without its JAX backend
+    pass
+
+
+def _count_jax(failed):
+    _COUNTS["simulations"] += 1
+    _COUNTS["failures"] += int(np.asarray(failed) > 0)
+
+
+# --- the PyMC model -------------------------------------------------------------------
+
+def _priors(spec: TriaxialSpec) -> dict[str, dict]:
+    priors = {k: dict(v) for k, v in CONSTITUTIVE_PRIORS.items()}
+    for name, prior in spec.priors.items():
+        priors[name] = dict(prior)
+    return priors
+
+
+def build_triaxial_model(prog: Programme, spec: TriaxialSpec, source=None):
+    """The PyMC model of a programme (see the module docstring for its parts)."""
+    spec.check(source)
+    priors = _priors(spec)
+    free = spec.free_in_order
+    mask = prog.mask
+    drained = np.broadcast_to(prog.drained[:, None], mask.shape)
+    coords = {"parameter": list(free), "test": list(prog.names)}
+    op = ProgrammeOp(prog, spec, key=id(prog))
+    with pm.Model(coords=coords) as model:
+        theta = {name: make_prior(name, priors[name], None, source) for name in free}
+        x = pt.stack([theta[n] for n in free])
+        y, failed, _ = op(x)
+        pm.Potential("simulation_failed",
+                     pt.switch(pt.gt(failed, 0.0), np.float64(-np.inf), np.float64(0.0)))
+        sel_v, sel_u = mask & drained, mask & ~drained
+        rows = np.nonzero(mask)[0]
+        sigma_q = make_prior("sigma_q", priors["sigma_q"], None, source)
+        pm.Normal("q_obs", mu=y[0][mask], sigma=sigma_q * prog.scale_q[rows],
+                  observed=prog.q[mask])
+        for sel, channel in ((sel_v, "eps_v"), (sel_u, "u")):
+            if sel.any():
+                sd = make_prior(NOISE[channel], priors[NOISE[channel]], None, source)
+                pm.Normal(f"{channel}_obs", mu=y[1][sel],
+                          sigma=sd * prog.scale_second[np.nonzero(sel)[0]],
+                          observed=prog.second[sel])
+        if prog.iso_names:
+            _isotropic_term(prog, theta, spec, priors, source)
+    return model
+
+
+def _isotropic_term(prog: Programme, theta, spec: TriaxialSpec, priors, source):
+    xp = pytensor_namespace()
+    N = theta["N"] if "N" in theta else spec.fixed["N"]
+    lam = theta["lam"] if "lam" in theta else spec.fixed["lam"]
+    m = prog.iso_mask
+    e_init = np.broadcast_to(prog.iso_e_init[:, None], m.shape)[m]
+    p_icl = cm.icl_pressure(e_init, N, lam, xp)
+    e_model = cm.icl_void_ratio(prog.iso_p[m], p_icl, N, lam, xp)
+    sigma_e = make_prior("sigma_e", priors["sigma_e"], None, source)
+    pm.Normal("e_obs", mu=e_model, sigma=sigma_e, observed=prog.iso_e[m])
+
+
+
+# --- sampling -------------------------------------------------------------------------
+
+class CountingNUTS(pm.NUTS):
+    """PyMC NUTS that adds, per draw, the simulations run and failed in its trajectory
+    (``sample_stats.simulations``, ``sample_stats.simulation_failures``)."""
+
+    stats_dtypes_shapes = {**pm.NUTS.stats_dtypes_shapes,
+                           "simulations": (np.int64, []),
+                           "simulation_failures": (np.int64, [])}
+
+    def astep(self, q0):
+        before = failure_counts()
+        q, stats = super().astep(q0)
+        after = failure_counts()
+        stats[0]["simulations"] = after["simulations"] - before["simulations"]
+        stats[0]["simulation_failures"] = after["failures"] - before["failures"]
+        return q, stats
+
+
+NUTS_SAMPLERS = ("pymc", "numpyro", "blackjax")
+"""``nuts_sampler`` choices: PyMC's NUTS (default; failures counted per draw) or a
+JAX NUTS run through ``pm.sample(nuts_sampler=...)`` (the graph translated to JAX)."""
+
+
+def laplace_start(model, chains: int, seed: int, n_starts: int = 4):
+    """Start at the posterior mode with its Laplace covariance (unconstrained space).
+
+    L-BFGS-B from ``n_starts`` points (the model's initial point and jittered ones,
+    uniform +-1 in the unconstrained space, skipping those whose simulation fails),
+    the best optimum kept (``map_logp_spread`` in the returned info: the logp gap to
+    the worst optimum, large when there are several modes); then the Hessian by
+    central differences of the exact gradient (the simulator has no second derivative). Returns the
+    initial point of each chain (the mode plus one draw of N(0, cov) each), the mode
+    and the covariance (the mass matrix NUTS starts from), and the evaluations used.
+    """
+    from pymc.blocking import DictToArrayBijection, RaveledVars
+    from scipy.optimize import minimize
+
+    names = [v.name for v in model.value_vars]
+    ip = model.initial_point(random_seed=seed)
+    x0 = DictToArrayBijection.map({n: ip[n] for n in names})
+    logp, dlogp = model.compile_logp(), model.compile_dlogp()
+
+    def point(x):
+        return DictToArrayBijection.rmap(RaveledVars(x, x0.point_map_info))
+
+    def objective(x):
+        value = float(logp(point(x)))
+        if not np.isfinite(value):
+            return 1e300, np.zeros_like(x)
+        return -value, -np.asarray(dlogp(point(x)), dtype=float)
+
+    rng = np.random.default_rng(seed)
+    starts, tries = [], 0
+    while len(starts) < n_starts and tries < 200:  # the initial point, then jittered ones
+        x = x0.data + (rng.uniform(-1.0, 1.0, x0.data.size) if tries else 0.0)
+        tries += 1
+        if objective(x)[0] < 1e300:
+            starts.append(x)
+    if not starts:
+        raise SimulationError(f"every simulation failed at {tries} starting points (the "
+                              "model initial point and jittered ones): check the priors "
+                              "against the tests (e.g. N, lam and e_init)")
+    runs = [minimize(objective, x, jac=True, method="L-BFGS-B", options={"maxiter": 2000})
+            for x in starts]
+    res = min(runs, key=lambda r: r.fun)
+    mode = res.x
+    h = 1e-5 * np.maximum(1.0, np.abs(mode))
+    hess = np.empty((mode.size, mode.size))
+    for i in range(mode.size):
+        e = np.zeros_like(mode)
+        e[i] = h[i]
+        hess[i] = (objective(mode + e)[1] - objective(mode - e)[1]) / (2 * h[i])
+    hess = 0.5 * (hess + hess.T)
+    w, v = np.linalg.eigh(hess)
+    # a flat or non-convex direction (MAP not at a clean optimum): unit variance in the
+    # unconstrained space, which the mass-matrix adaptation then corrects
+    w = np.maximum(w, 1.0)
+    cov = (v / w) @ v.T
+    chol = v / np.sqrt(w)
+    chains_start = []
+    for _ in range(chains):  # a draw of the Laplace approximation with a finite logp
+        for _ in range(50):
+            x = mode + chol @ rng.standard_normal(mode.size)
+            if objective(x)[0] < 1e300:
+                break
+        else:
+            x = mode
+        chains_start.append(point(x))
+    return chains_start, mode, cov, {
+        "map_evaluations": int(sum(r.nfev for r in runs)), "map_starts": len(runs),
+        "map_converged": int(bool(res.success)),
+        "map_logp_spread": float(max(r.fun for r in runs) - res.fun),
+        "hessian_evaluations": 2 * mode.size}
+
+
+def sample_triaxial(model, sampler, nuts_sampler: str = "pymc"):
+    """Sample ``model`` with :class:`~bayesgran.inference.calibrate.SamplerSettings`.
+
+    Both samplers start from :func:`laplace_start` with a dense mass matrix: the
+    parameters of this model are strongly correlated (e.g. N and lam, H0 and G0), and
+    a diagonal mass matrix needs trajectories of 256 leapfrog steps or more (measured
+    on the rockfill programme), against ~2^3-2^4 with the dense one. PyMC: the dense
+    matrix keeps adapting during tuning; numpyro/blackjax: their own dense adaptation.
+    Returns InferenceData with the pointwise log-likelihood and the simulation
+    counts (per draw for ``"pymc"``, totals of the run in ``sample_stats.attrs``
+    otherwise, including the start).
+    """
+    import warnings
+
+    from pymc.step_methods.hmc.quadpotential import QuadPotentialFullAdapt
+
+    if nuts_sampler not in NUTS_SAMPLERS:
+        raise SceneError(f"nuts_sampler must be one of {NUTS_SAMPLERS}, got {nuts_sampler!r}",
+                         key="sampler.nuts_sampler")
+    common = {"draws": sampler.draws, "tune": sampler.tune, "chains": sampler.chains,
+              "random_seed": sampler.random_seed, "progressbar": sampler.progressbar,
+              "idata_kwargs": {"log_likelihood": True}}
+    before = failure_counts()
+    with model:
+        starts, mode, cov, start_info = laplace_start(model, sampler.chains,
+                                                      sampler.random_seed)
+        if nuts_sampler == "pymc":
+            with warnings.catch_warnings():   # "QuadPotentialFullAdapt is experimental"
+                warnings.simplefilter("ignore", UserWarning)
+                potential = QuadPotentialFullAdapt(mode.size, mode, cov, 10)
+            step = CountingNUTS(target_accept=sampler.target_accept, potential=potential)
+            idata = pm.sample(step=step, cores=sampler.cores, mp_ctx="forkserver",
+                              initvals=starts, **common)
+        else:
+            kwargs = {"nuts_kwargs": {"dense_mass": True}} if nuts_sampler == "numpyro" else {}
+            if nuts_sampler == "numpyro":
+                kwargs["chain_method"] = "sequential"
+            idata = pm.sample(nuts_sampler=nuts_sampler, nuts_sampler_kwargs=kwargs,
+                              target_accept=sampler.target_accept, initvals=starts,
+                              **common)
+    after = failure_counts()
+    idata.sample_stats.attrs.update(
+        nuts_sampler=nuts_sampler, **start_info,
+        simulations_in_this_process=after["simulations"] - before["simulations"],
+        simulation_failures_in_this_process=after["failures"] - before["failures"])
+    return idata
+
+
+# --- posterior predictive paths --------------------------------------------------------
+
+def _thinned(posterior, n_draws: int):
+    stacked = posterior.stack(sample=("chain", "draw"))
+    step = max(1, stacked.sizes["sample"] // n_draws)
+    return stacked.isel(sample=slice(None, None, step))
+
+
+def predict_paths(idata, prog: Programme, spec: TriaxialSpec, n_draws: int = 200,
+                  n_points: int = 101, seed: int = 0):
+    """Posterior predictive paths of every test on a dense axial-strain grid.
+
+    For ``n_draws`` evenly thinned posterior draws, each test is simulated (adaptive
+    scheme of ``spec``) at ``n_points`` axial strains from 0 to its last recorded one.
+    Returns an ``xarray.Dataset`` with dims (sample, test, step): the model curves
+    ``q``, ``p``, ``eps_v``, ``u`` (kPa or -), ``e`` and ``b_lambda``, the replicated
+    observations ``q_rep`` and ``second_rep`` (model + noise of the noise model),
+    ``e1`` (test, step), and ``status`` (sample, test); and, when the programme has
+    isotropic tests, ``e_iso`` / ``e_iso_rep`` on ``p_iso`` (iso_test, iso_step).
+    """
+    import xarray as xr
+
+    post = _thinned(idata.posterior, n_draws)
+    free = spec.free_in_order
+    x = np.stack([post[n].values for n in free], axis=1)          # (S, n_free)
+    e1 = np.linspace(0.0, 1.0, n_points)[None, :] * prog.axial_strain[:, None]
+
+    def run(xi):
+        th = _full_theta(xi, spec)
+        r = simulate_programme_adaptive(th, prog.p0, prog.e_init, prog.axial_strain,
+                                        prog.drained, e1_eval=e1, rtol=spec.rtol,
+                                        atol=spec.atol, max_steps=spec.max_steps)
+        b = cm.breakage_index(r.w_p, th.b, jnp)
+        return r.q, r.p, r.eps_v, r.u, r.e, b, r.status
+
+    q, p, eps_v, u, e, b, status = (np.asarray(a) for a in jax.jit(jax.vmap(run))(x))
+    rng = np.random.default_rng(seed)
+    sd_q = post["sigma_q"].values[:, None, None] * prog.scale_q[None, :, None]
+    second = np.where(prog.drained[None, :, None], eps_v, u)
+    sd_2 = np.where(prog.drained[None, :, None],
+                    _noise(post, "sigma_eps_v"), _noise(post, "sigma_u"))
+    sd_2 = sd_2 * prog.scale_second[None, :, None]
+    dims = ("sample", "test", "step")
+    data = {k: (dims, v) for k, v in dict(q=q, p=p, eps_v=eps_v, u=u, e=e, b_lambda=b).items()}
+    data["q_rep"] = (dims, q + rng.normal(size=q.shape) * sd_q)
+    data["second_rep"] = (dims, second + rng.normal(size=q.shape) * sd_2)
+    data["status"] = (("sample", "test"), status)
+    data["e1"] = (("test", "step"), e1)
+    coords = {"test": list(prog.names)}
+    if prog.iso_names:
+        p_iso = np.geomspace(prog.iso_p[prog.iso_mask].min() / 2,
+                             prog.iso_p[prog.iso_mask].max() * 2, n_points)
+        lam = _param(post, spec, "lam")[:, None, None]
+        N = _param(post, spec, "N")[:, None, None]
+        p_icl = cm.icl_pressure(prog.iso_e_init[None, :, None], N, lam)
+        e_iso = cm.icl_void_ratio(p_iso[None, None, :], p_icl, N, lam)
+        sd_e = post["sigma_e"].values[:, None, None]
+        data["e_iso"] = (("sample", "iso_test", "iso_step"), e_iso)
+        data["e_iso_rep"] = (("sample", "iso_test", "iso_step"),
+                             e_iso + rng.normal(size=e_iso.shape) * sd_e)
+        data["p_iso"] = (("iso_step",), p_iso)
+        coords["iso_test"] = list(prog.iso_names)
+    ds = xr.Dataset(data, coords=coords)
+    for k, units in dict(q="kPa", p="kPa", u="kPa", q_rep="kPa", eps_v="-", e="-").items():
+        ds[k].attrs["units"] = units
+    ds.attrs["n_draws"] = int(x.shape[0])
+    return ds
+
+
+def _noise(post, name):
+    if name in post:
+        return post[name].values[:, None, None]
+    return np.zeros((post.sizes["sample"], 1, 1))
+
+
+def _param(post, spec: TriaxialSpec, name: str) -> np.ndarray:
+    if name in post:
+        return post[name].values
+    return np.full(post.sizes["sample"], float(spec.fixed[name]))
+
+
+# --- the calibration as a whole ---------------------------------------------------------
+
+def read_truth(path, material: str) -> dict[str, float]:
+    """``material,parameter,value`` rows of a truth file (``data/triaxial_truth.csv``)."""
+    from .._csv import read_lines
+
+    truth = {}
+    lines = [ln for ln in read_lines(path) if ln.strip() and not ln.startswith("#")]
+    for i, line in enumerate(lines[1:], start=2):
+        cells = [c.strip() for c in line.split(",")]
+        if len(cells) != 3:
+            raise DataError(f"a truth row is material,parameter,value (row {i})", path)
+        if cells[0] == material:
+            truth[cells[1]] = float(cells[2])
+    if not truth:
+        raise DataError(f"no rows for material '{material}'", path)
+    return truth
+
+
+def _constant_data(prog: Programme):
+    import xarray as xr
+
+    ds = xr.Dataset(
+        {"p0": ("test", prog.p0), "e_init": ("test", prog.e_init),
+         "drained": ("test", prog.drained.astype(np.int8)),
+         "axial_strain": ("test", prog.axial_strain),
+         "e1_obs": (("test", "point"), prog.e1),
+         "mask": (("test", "point"), prog.mask.astype(np.int8)),
+         "q_kPa": (("test", "point"), prog.q), "second": (("test", "point"), prog.second),
+         "scale_q": ("test", prog.scale_q), "scale_second": ("test", prog.scale_second)},
+        coords={"test": list(prog.names)})
+    if prog.iso_names:
+        ds = ds.assign(iso_e_init=("iso_test", prog.iso_e_init),
+                       iso_p_kPa=(("iso_test", "iso_point"), prog.iso_p),
+                       iso_e=(("iso_test", "iso_point"), prog.iso_e),
+                       iso_mask=(("iso_test", "iso_point"), prog.iso_mask.astype(np.int8)))
+        ds = ds.assign_coords(iso_test=list(prog.iso_names))
+    ds["second"].attrs["long_name"] = "eps_v (drained, -) or u (undrained, kPa)"
+    return ds
+
+
+def calibrate_triaxial(tests, isotropic, spec: TriaxialSpec, sampler,
+                       nuts_sampler: str = "pymc", predictive_draws: int = 200,
+                       truth: Mapping[str, float] | None = None, source=None):
+    """Calibrate the programme; InferenceData with prior, predictions and the programme.
+
+    Groups added to the sampler's: ``prior`` (the parameters' prior draws, for the
+    posterior/prior contraction), ``predictions`` (:func:`predict_paths`, dims chain=1,
+    draw, test, step) and ``constant_data`` (the programme). Posterior attrs: the
+    fixed values, the integrator settings and the truth when given (JSON).
+    """
+    import json
+
+    prog = programme(tests, isotropic)
+    model = build_triaxial_model(prog, spec, source)
+    idata = sample_triaxial(model, sampler, nuts_sampler)
+    names = [*spec.free_in_order, *(v for v in ("sigma_q", "sigma_eps_v", "sigma_u", "sigma_e")
+                                    if v in model.named_vars)]
+    with model:
+        prior = pm.sample_prior_predictive(draws=2000, var_names=names,
+                                           random_seed=sampler.random_seed)
+    idata.extend(prior)
+    pred = predict_paths(idata, prog, spec, n_draws=predictive_draws)
+    pred = pred.rename_dims(sample="draw")
+    pred = pred.assign({k: pred[k].expand_dims(chain=1) for k in pred.data_vars
+                        if "draw" in pred[k].dims})
+    idata.add_groups(predictions=pred, constant_data=_constant_data(prog))
+    idata.posterior.attrs.update(
+        scene_kind="triaxial", fixed=json.dumps(dict(spec.fixed)),
+        free=json.dumps(list(spec.free_in_order)), rtol=spec.rtol, atol=spec.atol,
+        max_steps=spec.max_steps, scheme="adaptive Dormand-Prince 5(4)",
+        truth=json.dumps(dict(truth)) if truth else "")
+    return idata

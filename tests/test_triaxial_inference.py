@@ -1,0 +1,167 @@
+"""The constitutive model as a PyMC likelihood (issue 5): packing, Jacobian, failures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("jax")
+
+from bayesgran.constitutive import CHANGHE_ROCKFILL, PARAM_NAMES
+from bayesgran.constitutive import model as cm
+from bayesgran.errors import DataError, SceneError
+from bayesgran.inference import triaxial as tx
+from bayesgran.io_triaxial import IsotropicTest, TriaxialTest, read_isotropic_csv, read_triaxial_csv
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+def _small_programme(names=("D1200", "U1200"), iso=True):
+    tests = [t for t in read_triaxial_csv(DATA / "changhe_rockfill_triaxial.csv")
+             if t.name in names]
+    isotropic = read_isotropic_csv(DATA / "changhe_rockfill_isotropic.csv") if iso else []
+    return tx.programme(tests, isotropic)
+
+
+def _spec(free=("G0", "M", "H0"), **kw):
+    fixed = {n: getattr(CHANGHE_ROCKFILL, n) for n in PARAM_NAMES if n not in free}
+    return tx.TriaxialSpec(free=free, fixed=fixed, **kw)
+
+
+def test_programme_pads_and_masks():
+    e1 = np.array([0.01, 0.02, 0.03])
+    a = TriaxialTest("A", True, 100.0, e1, np.array([1.0, 2.0, 3.0]),
+                     eps_v=np.array([0.001, 0.002, -0.001]), metadata={"e_init": 0.6})
+    b = TriaxialTest("B", False, 200.0, np.array([0.01, 0.02, 0.03, 0.05]),
+                     np.array([1.0, 2.0, 3.0, 4.0]), u_kPa=np.array([5.0, 6.0, 7.0, -8.0]),
+                     metadata={"e_init": 0.7})
+    prog = tx.programme([a, b])
+    assert prog.mask.tolist() == [[True, True, True, False], [True, True, True, True]]
+    assert prog.e1[0].tolist() == [0.01, 0.02, 0.03, 0.03]     # padded with the last strain
+    assert prog.scale_second.tolist() == [0.002, 8.0]           # largest |observed|
+    assert prog.axial_strain.tolist() == [0.03, 0.05]
+    assert prog.drained.tolist() == [True, False]
+
+
+def test_programme_refuses_missing_e_init_and_flat_curves():
+    e1 = np.array([0.01, 0.02, 0.03])
+    no_e = TriaxialTest("A", True, 100.0, e1, np.ones(3), eps_v=np.ones(3))
+    with pytest.raises(DataError, match="has no e_init"):
+        tx.programme([no_e])
+    flat = TriaxialTest("F", True, 100.0, e1, np.ones(3), eps_v=np.zeros(3),
+                        metadata={"e_init": 0.6})
+    with pytest.raises(DataError, match="eps_v is zero at every point"):
+        tx.programme([flat])
+    iso = IsotropicTest(np.array([0.6, 0.5, 0.4]), np.array([10.0, 100.0, 1000.0]))
+    ok = TriaxialTest("A", True, 100.0, e1, np.ones(3), eps_v=np.ones(3),
+                      metadata={"e_init": 0.6})
+    with pytest.raises(DataError, match="isotropic test .* has no e_init"):
+        tx.programme([ok], [iso])
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"free": ("G0", "zeta")}, "unknown parameters"),
+    ({"free": ("G0",), "fixed": {"G0": 1.0}}, "both free and fixed"),
+    ({"free": ("G0",), "fixed": {}}, "neither free nor fixed"),
+    ({"free": ("G0",), "priors": {"M": {"dist": "Normal", "mu": 1, "sigma": 1}}},
+     "not free"),
+])
+def test_spec_refusals(kw, match):
+    free = kw.pop("free")
+    fixed = kw.pop("fixed", {n: 1.0 for n in PARAM_NAMES if n not in free and n != "zeta"})
+    with pytest.raises(SceneError, match=match):
+        tx.TriaxialSpec(free=free, fixed=fixed, **kw).check()
+
+
+@pytest.mark.slow
+def test_jacobian_matches_finite_differences():
+    import jax
+
+    prog = _small_programme()
+    spec = _spec(free=("G0", "lam", "M", "N", "H0"), rtol=1e-10, atol=1e-12)
+    sim = jax.jit(tx.make_simulator(prog, spec))
+    x = np.array([getattr(CHANGHE_ROCKFILL, n) for n in spec.free_in_order])
+    y, failed, jac = (np.asarray(a) for a in sim(x))
+    assert failed == 0 and np.all(np.isfinite(jac))
+    for i in range(x.size):
+        h = 1e-6 * x[i]
+        up, down = x.copy(), x.copy()
+        up[i] += h
+        down[i] -= h
+        fd = (np.asarray(sim(up)[0]) - np.asarray(sim(down)[0])) / (2 * h)
+        scale = np.abs(fd).max()
+        # measured worst 3e-6 relative to the largest sensitivity
+        assert np.max(np.abs(jac[..., i] - fd)) < 1e-4 * scale, spec.free_in_order[i]
+    # the custom VJP (JAX samplers) is J^T g
+    g = np.random.default_rng(0).normal(size=y.shape)
+    vjp = jax.vjp(lambda v: tx.make_simulator(prog, spec)(v)[0], x)[1](g)[0]
+    np.testing.assert_allclose(vjp, np.tensordot(g, jac, axes=3), rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_model_gradient_matches_finite_differences_of_logp():
+    prog = _small_programme()
+    model = tx.build_triaxial_model(prog, _spec(free=("G0", "M", "H0", "n")))
+    logp, dlogp = model.compile_logp(), model.compile_dlogp()
+    point = model.initial_point()
+    names = [v.name for v in model.value_vars]
+    grad = dlogp(point)
+    for i, name in enumerate(names):
+        up, down = dict(point), dict(point)
+        up[name] = point[name] + 1e-6
+        down[name] = point[name] - 1e-6
+        fd = (logp(up) - logp(down)) / 2e-6
+        assert grad[i] == pytest.approx(fd, rel=1e-4, abs=1e-3), name
+    # pointwise likelihood: one term per recorded point and channel
+    assert model["q_obs"].shape.eval()[0] == prog.mask.sum()
+    assert model["e_obs"].shape.eval()[0] == prog.iso_mask.sum()
+
+
+@pytest.mark.slow
+def test_failed_simulation_is_minus_inf_with_finite_gradient_and_counted():
+    prog = _small_programme(iso=False)
+    model = tx.build_triaxial_model(prog, _spec(max_steps=5))   # the step limit: status 1
+    before = tx.failure_counts()
+    point = model.initial_point()
+    assert model.compile_logp()(point) == -np.inf
+    grad = model.compile_dlogp()(point)
+    assert np.all(np.isfinite(grad))
+    after = tx.failure_counts()
+    assert after["failures"] - before["failures"] == 2
+    assert after["simulations"] - before["simulations"] == 2
+
+
+def test_isotropic_term_is_the_icl():
+    prog = _small_programme()
+    model = tx.build_triaxial_model(prog, _spec(free=("lam", "N")))
+    point = model.initial_point()
+    lam, N = np.exp(point["lam_log__"]), np.exp(point["N_log__"])
+    sigma_e = np.exp(point["sigma_e_log__"])
+    from scipy import stats
+    p, e = prog.iso_p[prog.iso_mask], prog.iso_e[prog.iso_mask]
+    e_icl = cm.icl_void_ratio(p, cm.icl_pressure(0.35, N, lam), N, lam)
+    expected = stats.norm.logpdf(e, e_icl, sigma_e).sum()
+    term = model.compile_fn(model.logp(vars=[model["e_obs"]]), inputs=model.value_vars,
+                            on_unused_input="ignore")
+    assert term(point) == pytest.approx(expected, rel=1e-10)
+
+
+@pytest.mark.slow
+def test_short_nuts_run_counts_simulations_per_draw():
+    from bayesgran.inference.calibrate import SamplerSettings
+
+    prog = _small_programme(names=("D1200",), iso=False)
+    model = tx.build_triaxial_model(prog, _spec(free=("G0", "H0")))
+    sampler = SamplerSettings(draws=30, tune=30, chains=1, cores=1, progressbar=False,
+                              random_seed=3)
+    idata = tx.sample_triaxial(model, sampler)
+    ss = idata.sample_stats
+    assert int(ss.simulations.sum()) >= 30            # at least one per draw
+    # every draw's count is its trajectory length (+ the one at the start): n_steps
+    assert np.all(ss.simulations.values >= ss.n_steps.values)
+    assert int(ss.simulation_failures.sum()) == 0
+    assert ss.attrs["map_converged"] == 1
+    post = idata.posterior
+    assert abs(float(post.G0.mean()) - 400.0) < 4 * float(post.G0.std()) + 10
