@@ -59,7 +59,7 @@ xi = 0.75
 
 
 @pytest.mark.parametrize("text, key, fragment", [
-    ('[scene]\nkind = "triaxial"\n[data]\npath = "x.csv"\n', "scene.kind", "unknown scene kind"),
+    ('[scene]\nkind = "ring_shear"\n[data]\npath = "x.csv"\n', "scene.kind", "unknown scene kind"),
     (SCENES["weibull"] + '[model]\npsd = "tong"\n', "model", r"has no \[model\]"),
     (SCENES["weibull"] + "[markov]\nd0_mm = 1.0\n", "markov", "another scene kind"),
     (SCENES["markov"].replace("e0 = 0.67\n", ""), "markov.e0", "void ratio e0"),
