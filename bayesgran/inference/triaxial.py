@@ -355,14 +355,18 @@ NUTS_SAMPLERS = ("pymc", "numpyro", "blackjax")
 JAX NUTS run through ``pm.sample(nuts_sampler=...)`` (the graph translated to JAX)."""
 
 
-def laplace_start(model, chains: int, seed: int, n_starts: int = 4):
+def laplace_start(model, chains: int, seed: int, n_starts: int = 16, n_refine: int = 4):
     """Start at the posterior mode with its Laplace covariance (unconstrained space).
 
-    L-BFGS-B from ``n_starts`` points (the model's initial point and jittered ones,
-    uniform +-1 in the unconstrained space, skipping those whose simulation fails),
-    the best optimum kept (``map_logp_spread`` in the returned info: the logp gap to
-    the worst optimum, large when there are several modes); then the Hessian by
-    central differences of the exact gradient (the simulator has no second derivative). Returns the
+    The posterior of a programme has many local modes (most with a large noise sd
+    absorbing a poor fit: on the rockfill programme 3 of 12 L-BFGS runs from jittered
+    starts reached the mode at the truth, the others stopped 300-2000 logp units
+    below it). So: 25 L-BFGS-B iterations from each of ``n_starts`` points (the
+    model's initial point and jittered ones, uniform +-1 in the unconstrained space,
+    skipping those whose simulation fails), the best ``n_refine`` continued to
+    convergence and the best optimum kept (``map_logps`` in the returned info, so a
+    report can show how far apart the optima were); then the Hessian by central
+    differences of the exact gradient (the simulator has no second derivative). Returns the
     initial point of each chain (the mode plus one draw of N(0, cov) each), the mode
     and the covariance (the mass matrix NUTS starts from), and the evaluations used.
     """
@@ -394,8 +398,11 @@ def laplace_start(model, chains: int, seed: int, n_starts: int = 4):
         raise SimulationError(f"every simulation failed at {tries} starting points (the "
                               "model initial point and jittered ones): check the priors "
                               "against the tests (e.g. N, lam and e_init)")
-    runs = [minimize(objective, x, jac=True, method="L-BFGS-B", options={"maxiter": 2000})
-            for x in starts]
+    scouts = [minimize(objective, x, jac=True, method="L-BFGS-B", options={"maxiter": 25})
+              for x in starts]
+    best = sorted(scouts, key=lambda r: r.fun)[:n_refine]
+    runs = [minimize(objective, r.x, jac=True, method="L-BFGS-B", options={"maxiter": 2000})
+            for r in best]
     res = min(runs, key=lambda r: r.fun)
     mode = res.x
     h = 1e-5 * np.maximum(1.0, np.abs(mode))
@@ -421,9 +428,10 @@ def laplace_start(model, chains: int, seed: int, n_starts: int = 4):
             x = mode
         chains_start.append(point(x))
     return chains_start, mode, cov, {
-        "map_evaluations": int(sum(r.nfev for r in runs)), "map_starts": len(runs),
+        "map_evaluations": int(sum(r.nfev for r in scouts + runs)), "map_starts": len(starts),
         "map_converged": int(bool(res.success)),
         "map_logp_spread": float(max(r.fun for r in runs) - res.fun),
+        "map_logps": [float(-r.fun) for r in runs],
         "hessian_evaluations": 2 * mode.size}
 
 
