@@ -94,7 +94,8 @@ CONTRACTION_NOTE = (
 
 _DATA_MS = 3.5
 
-_STYLE = ("<style>table.params,table.facts{border-collapse:collapse;margin:0.5em 0}"
+_STYLE = ("<style>img{max-width:100%}"
+          "table.params,table.facts{border-collapse:collapse;margin:0.5em 0}"
           "table.params td,table.params th,table.facts td,table.facts th"
           "{border:1px solid #ccc;padding:3px 6px}"
           "table.params td{text-align:right}"
