@@ -17,8 +17,12 @@ import xarray as xr
 from bayesgran._arviz import az
 from bayesgran.constitutive import model as cm
 from bayesgran.report.kinds import build_kind_report
-from bayesgran.report.triaxial import (parameter_summary, run_facts, triaxial_params,
-                                       triaxial_sections)
+from bayesgran.report.triaxial import (
+    parameter_summary,
+    run_facts,
+    triaxial_params,
+    triaxial_sections,
+)
 
 CHAINS, DRAWS, PRIOR_DRAWS = 2, 500, 1000
 S, STEPS = 30, 21                      # stored predictive draws, steps per curve
@@ -84,8 +88,8 @@ def make_idata(rng, truth=TRUTH, old_layout=False):
             arrays[k][0, :, i] = v
     status = np.zeros((1, S, 2), np.int32)
     status[0, 4, 1] = 2                    # one failed predictive simulation (NaNs)
-    for k in arrays:
-        arrays[k][0, 4, 1] = np.nan
+    for a in arrays.values():
+        a[0, 4, 1] = np.nan
     second = np.where(DRAINED[None, None, :, None] == 1, arrays["eps_v"], arrays["u"])
     scale_q = np.nanmax(np.abs(arrays["q"][0]), axis=(0, 2))
     scale_2 = np.nanmax(np.abs(second[0]), axis=(0, 2))
@@ -132,6 +136,7 @@ def make_idata(rng, truth=TRUTH, old_layout=False):
         prior=xr.Dataset({k: (cd, v) for k, v in prior.items()}),
         sample_stats=xr.Dataset({k: (cd, v) for k, v in stats.items()},
                                 attrs={"nuts_sampler": "pymc", "map_evaluations": 11,
+                                       "map_starts": 16, "map_logps": [-1500.5, -120.25],
                                        "sampling_time": 300.25, "tuning_steps": 500}),
         predictions=xr.Dataset(pred, coords={"test": TESTS, "iso_test": ["ICL"]}),
         constant_data=xr.Dataset(constant, coords={"test": TESTS, "iso_test": ["ICL"]}))
@@ -147,10 +152,10 @@ def idata(tmp_path):
 
 def _rows(page: str) -> dict[str, list[str]]:
     """The rows of the parameter table, by parameter name: the cell texts."""
-    tab = re.search(r'<table class="params">(.*?)</table>', page, re.S).group(1)
+    tab = re.search(r'<table class="params">(.*?)</table>', page, re.DOTALL).group(1)
     head = re.findall(r"<th[^>]*>(.*?)</th>", tab)
     rows = {}
-    for tr in re.findall(r"<tr>(.*?)</tr>", tab.split("</thead>")[1], re.S):
+    for tr in re.findall(r"<tr>(.*?)</tr>", tab.split("</thead>")[1], re.DOTALL):
         cells = [re.sub(r"<[^>]+>", "", c) for c in re.findall(r"<td[^>]*>(.*?)</td>", tr)]
         rows[cells[0]] = dict(zip(head, cells))
     return rows
@@ -211,6 +216,7 @@ def test_run_facts(tmp_path, idata):
     assert "7000 (10)" in page and "2 &times; 500" in page and "321.5 s" in page
     assert "adaptive Dormand-Prince 5(4) at rtol 1e-6" in page
     assert "benchmarks/work_precision.py" in page
+    assert "11 evaluations from 16 starts" in page and "-120.25, -1500.5" in page
     assert "predictive draws (failed test simulations)</td><td>30 (1)" in page
 
 
@@ -236,4 +242,4 @@ def test_older_layout_and_unknown_truth(tmp_path):
 def test_report_module_does_not_import_jax():
     code = ("import sys, bayesgran.report.kinds, bayesgran.report.triaxial; "
             "sys.exit('jax' in sys.modules)")
-    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

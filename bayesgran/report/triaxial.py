@@ -486,6 +486,9 @@ def run_facts(idata) -> dict[str, object]:
         "sampling_time": sattrs.get("sampling_time", attrs.get("sampling_time")),
         "divergences": divergences, "simulations": sims, "simulation_failures": fails,
         "map_evaluations": sattrs.get("map_evaluations"),
+        "map_starts": sattrs.get("map_starts"),
+        "map_logps": (None if sattrs.get("map_logps") is None
+                      else [float(v) for v in np.atleast_1d(sattrs["map_logps"])]),
         "r_hat_max": rhat, "ess_bulk_min": ess,
         "scheme": attrs.get("scheme", "?"), "rtol": attrs.get("rtol"),
         "atol": attrs.get("atol"), "max_steps": attrs.get("max_steps"),
@@ -518,7 +521,12 @@ def run_section(idata, prog: _Programme) -> str:
             else "")),
         ("divergences", _fmt(f["divergences"])),
         ("simulations (failed)", f"{_fmt(f['simulations'])} ({_fmt(f['simulation_failures'])})"),
-        ("optimiser evaluations before sampling", _fmt(f["map_evaluations"])),
+        ("start: posterior mode (L-BFGS-B) and Laplace covariance",
+         f"{_fmt(f['map_evaluations'])} evaluations"
+         + (f" from {_fmt(f['map_starts'])} starts" if f["map_starts"] is not None else "")
+         + ("; log posterior of the refined optima: " + ", ".join(
+             f"{v:.6g}" for v in sorted(f["map_logps"], reverse=True))
+            if f["map_logps"] else "")),
         ("r_hat, largest", _fmt(f["r_hat_max"], "rhat")),
         ("ess_bulk, smallest", _fmt(f["ess_bulk_min"], "ess")),
         ("integrator", html.escape(str(f["scheme"])) + f", rtol {_fmt(f['rtol'])}, atol "
