@@ -162,6 +162,20 @@ def test_short_nuts_run_counts_simulations_per_draw():
     # every draw's count is its trajectory length (+ the one at the start): n_steps
     assert np.all(ss.simulations.values >= ss.n_steps.values)
     assert int(ss.simulation_failures.sum()) == 0
+    # the total adds the Laplace start and the tuning draws
+    assert ss.attrs["simulations_total"] > int(ss.simulations.sum()) + ss.attrs["map_evaluations"]
     assert ss.attrs["map_converged"] == 1
     post = idata.posterior
     assert abs(float(post.G0.mean()) - 400.0) < 4 * float(post.G0.std()) + 10
+
+
+def test_read_truth(tmp_path):
+    truth = tx.read_truth(DATA / "triaxial_truth.csv", "cambria_sand")
+    assert truth["N"] == 96800.0 and truth["sd_rel_q"] == 0.02
+    assert set(PARAM_NAMES) <= set(truth)
+    with pytest.raises(DataError, match="no rows for material 'ballast'"):
+        tx.read_truth(DATA / "triaxial_truth.csv", "ballast")
+    bad = tmp_path / "t.csv"
+    bad.write_text("material,parameter,value\nx,G0\n")
+    with pytest.raises(DataError, match="row 2"):
+        tx.read_truth(bad, "x")

@@ -444,8 +444,9 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc"):
     on the rockfill programme), against ~2^3-2^4 with the dense one. PyMC: the dense
     matrix keeps adapting during tuning; numpyro/blackjax: their own dense adaptation.
     Returns InferenceData with the pointwise log-likelihood and the simulation
-    counts (per draw for ``"pymc"``, totals of the run in ``sample_stats.attrs``
-    otherwise, including the start).
+    counts: per kept draw in ``sample_stats`` (``"pymc"`` only) and, for every
+    sampler, ``simulations_total`` / ``simulation_failures_total`` in
+    ``sample_stats.attrs`` (the Laplace start, tuning and draws of every chain).
     """
     import warnings
 
@@ -467,7 +468,11 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc"):
                 potential = QuadPotentialFullAdapt(mode.size, mode, cov, 10)
             step = CountingNUTS(target_accept=sampler.target_accept, potential=potential)
             idata = pm.sample(step=step, cores=sampler.cores, mp_ctx="forkserver",
-                              initvals=starts, **common)
+                              initvals=starts, discard_tuned_samples=False, **common)
+            chains_total = {k: int(idata.warmup_sample_stats[k].sum()
+                                   + idata.sample_stats[k].sum())
+                            for k in ("simulations", "simulation_failures")}
+            idata = _drop_warmup(idata)
         else:
             kwargs = {"nuts_kwargs": {"dense_mass": True}} if nuts_sampler == "numpyro" else {}
             if nuts_sampler == "numpyro":
@@ -476,11 +481,25 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc"):
                               target_accept=sampler.target_accept, initvals=starts,
                               **common)
     after = failure_counts()
+    # the start runs in this process; PyMC's chains in processes of their own when
+    # there is more than one core for them (counted per draw), else in this one, like
+    # the JAX samplers'
+    counted = {"simulations": after["simulations"] - before["simulations"],
+               "simulation_failures": after["failures"] - before["failures"]}
+    if nuts_sampler == "pymc" and min(sampler.cores, sampler.chains) > 1:
+        counted = {k: counted[k] + chains_total[k] for k in counted}
     idata.sample_stats.attrs.update(
         nuts_sampler=nuts_sampler, **start_info,
-        simulations_in_this_process=after["simulations"] - before["simulations"],
-        simulation_failures_in_this_process=after["failures"] - before["failures"])
+        simulations_total=counted["simulations"],
+        simulation_failures_total=counted["simulation_failures"])
     return idata
+
+
+def _drop_warmup(idata):
+    from .._arviz import az
+
+    return az.InferenceData(**{g: idata[g] for g in idata.groups()
+                               if not g.startswith("warmup")})
 
 
 # --- posterior predictive paths --------------------------------------------------------

@@ -129,7 +129,7 @@ def build_kind_report(idata, out_dir, title: str | None = None) -> Path:
         parts += [f"<h2>{html.escape(heading)}</h2>", img]
     page = ("<!doctype html><html><head><meta charset='utf-8'><title>"
             f"{html.escape(title or kind)}</title><style>body{{font-family:sans-serif;"
-            "max-width:1100px;margin:2em auto}} table{{border-collapse:collapse}} "
-            "td,th{{border:1px solid #ccc;padding:3px 6px}} img{{max-width:100%}}</style>"
+            "max-width:1100px;margin:2em auto} table{border-collapse:collapse} "
+            "td,th{border:1px solid #ccc;padding:3px 6px} img{max-width:100%}</style>"
             "</head><body>" + "\n".join(parts) + "</body></html>")
     return atomic_write_text(page, out_dir / "report.html")

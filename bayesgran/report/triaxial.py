@@ -467,7 +467,10 @@ def run_facts(idata) -> dict[str, object]:
         divergences = int(stats["diverging"].values.sum())
     else:
         divergences = int(attrs.get("divergences", 0))
-    if "simulations" in stats:
+    if "simulations_total" in sattrs:          # start, tuning and draws of every chain
+        sims = int(sattrs["simulations_total"])
+        fails = int(sattrs["simulation_failures_total"])
+    elif "simulations" in stats:
         sims = int(stats["simulations"].values.sum())
         fails = int(stats["simulation_failures"].values.sum())
     else:
