@@ -156,3 +156,28 @@ def test_extreme_case_finite_or_clean_failure(case, scheme):
         # a clean failure is expected only where the path heads for p -> 0
         assert kind == "liquefaction", (name, scheme, status)
         assert p.min() < 0.01 * p0, (name, scheme, p.min())
+
+
+# A prior draw (benchmarks/work_precision.py, draw-03) whose drained test at 400 kPa
+# meets a limit point at e1 ~ 0.018: the Radau reference and the adaptive scheme stop
+# there; the fixed-step schemes stepped over it with status 0 before the guard.
+LIMIT_POINT = cm.Params(
+    G0=403.94366811979853, mu=0.20849118354272697, lam=0.28219608277224967,
+    M=1.2414224111609529, N=6.319628918347618, e_cs_ref=0.7110627291074096,
+    a=0.31763583852384264, b=890.8157377836229, m=1.015791172838104,
+    d0=4.349143677452398, n=1.5269566394152851, H0=0.8971821677442802)
+
+
+@pytest.mark.parametrize("scheme", ["thesis", "stiffness", "stiffness_euler"])
+@pytest.mark.parametrize("n_steps", [200, 3200])
+def test_fixed_step_schemes_refuse_to_cross_a_drained_limit_point(scheme, n_steps):
+    from bayesgran.constitutive.adaptive import simulate_triaxial_adaptive
+    from bayesgran.constitutive.paths import simulate_triaxial
+
+    path = simulate_triaxial(LIMIT_POINT, 400.0, 0.35, 0.25, True, n_steps=n_steps,
+                             scheme=scheme)
+    assert int(path.status) == 1
+    e1_stop = float(path.e1[np.argmax(np.asarray(path.q) == float(path.q[-1]))])
+    assert 0.005 < e1_stop < 0.03                       # frozen near the limit point
+    assert np.all(np.isfinite(np.asarray(path.q)))
+    assert int(simulate_triaxial_adaptive(LIMIT_POINT, 400.0, 0.35, 0.25, True).status) != 0

@@ -42,6 +42,7 @@ __all__ = [
     "critical_void_ratio",
     "csl_void_ratio",
     "dilatancy",
+    "drainage_determinant",
     "elastoplastic_stiffness",
     "flow_direction",
     "icl_pressure",
@@ -325,13 +326,29 @@ def triaxial_rates(p, q, e, w_p, theta, e_s0, drained, xp=np):
     selected with ``where``), so drained and undrained tests can share one vmap.
     """
     ms = material_state(p, q, e, w_p, theta, xp)
-    d11, d12, d21, d22 = elastoplastic_stiffness(ms.K, ms.G, ms.nf, ms.ng, ms.eta, ms.L)
-    c_v = xp.where(drained, d21 - 3.0 * d11, 1.0)
-    c_s = xp.where(drained, d22 - 3.0 * d12, 0.0)
-    det = c_s / 3.0 - c_v
+    (d11, d12, d21, d22), c_v, c_s, det = _drainage_system(ms, drained, xp)
     dv = c_s / det
     ds = -c_v / det
     return _rates(p, q, dv, ds, d11 * dv + d12 * ds, d21 * dv + d22 * ds, ms, e_s0, xp)
+
+
+def _drainage_system(ms, drained, xp):
+    d = elastoplastic_stiffness(ms.K, ms.G, ms.nf, ms.ng, ms.eta, ms.L)
+    c_v = xp.where(drained, d[2] - 3.0 * d[0], 1.0)
+    c_s = xp.where(drained, d[3] - 3.0 * d[1], 0.0)
+    return d, c_v, c_s, c_s / 3.0 - c_v
+
+
+def drainage_determinant(p, q, e, w_p, theta, drained, xp=np):
+    """``det`` of the 2x2 system of :func:`triaxial_rates` (kPa; -1 undrained).
+
+    Drained, it is ``G + 3K > 0`` in the elastic start, and the strain rates are
+    ``c / det``: where ``det`` changes sign the constraint dq = 3 dp cannot be met
+    with increasing e1 (a limit point, d eps / d e1 -> infinity). A fixed-step
+    integrator that steps across a sign change has stepped over that singularity.
+    """
+    ms = material_state(p, q, e, w_p, theta, xp)
+    return _drainage_system(ms, drained, xp)[3]
 
 
 def triaxial_rates_compliance(p, q, e, w_p, theta, e_s0, drained, xp=np):

@@ -20,8 +20,11 @@ Schemes (``scheme=``):
 ``"stiffness_euler"``
     explicit Euler on the stiffness form (first order; for convergence studies).
 
-Failure: if a step produces a non-finite state or ``p <= 0`` the state is frozen at
-the last valid one for the rest of the path and ``status = 1`` (0 = ok); outputs stay
+Failure: if a step produces a non-finite state, ``p <= 0``, or crosses a drained limit
+point (the sign of :func:`~bayesgran.constitutive.model.drainage_determinant` changes:
+a fixed step would otherwise jump over the singularity and report a wrong path as
+good; measured on a prior draw, RK2 at 200 steps ended at q = 2e5 kPa there) the
+state is frozen at the last valid one for the rest of the path and ``status = 1`` (0 = ok); outputs stay
 finite. Gradients of a failed path are not meaningful (they may be NaN): a likelihood
 should treat ``status == 1`` as a simulation failure (-inf), and the fix is more steps
 or a parameter set away from liquefaction (p -> 0).
@@ -42,6 +45,7 @@ import jax.numpy as jnp
 
 from .model import (
     Params,
+    drainage_determinant,
     isotropic_plastic_work,
     shearing_void_ratio,
     triaxial_rates,
@@ -85,19 +89,24 @@ def _path(theta: Params, p0, e_init, axial_strain, drained, n_steps: int, scheme
     def f(y):
         return jnp.stack(rates(y[0], y[1], y[4], y[5], theta, e_s0, drained, jnp))
 
+    def det(y):
+        return drainage_determinant(y[0], y[1], y[4], y[5], theta, drained, jnp)
+
     def step(carry, _):
         y, status = carry
         if scheme == "stiffness":
             y_new = y + h * f(y + 0.5 * h * f(y))
         else:
             y_new = y + h * f(y)
-        ok = (status == 0) & jnp.all(jnp.isfinite(y_new)) & (y_new[0] > 0.0)
+        ok = ((status == 0) & jnp.all(jnp.isfinite(y_new)) & (y_new[0] > 0.0)
+              & (jnp.sign(det(y_new)) == sign0))
         y_next = jnp.where(ok, y_new, y)
         status = jnp.where(ok, status, 1)
         return (y_next, status), y_next
 
     zero = jnp.zeros_like(p0)
     y0 = jnp.stack([p0, zero, zero, zero, e_s0, w_p0])
+    sign0 = jnp.sign(det(y0))
     (_, status), ys = jax.lax.scan(step, (y0, jnp.int32(0)), None, length=n_steps)
     ys = jnp.concatenate([y0[None, :], ys], axis=0)
     p, q = ys[:, 0], ys[:, 1]

@@ -1,0 +1,97 @@
+"""Cost of one log-density-and-gradient evaluation of the triaxial scenes (issue 5).
+
+For each shipped triaxial scene (models/rockfill_triaxial.toml, cambria_triaxial.toml):
+the wall time, after compilation, of (a) the adaptive programme alone (forward, no
+derivative), (b) the programme with its Jacobian (``jax.jacfwd``, one tangent per free
+parameter) and (c) the PyMC ``logp`` + ``dlogp`` of the whole model (the Op, the
+Gaussian terms and the isotropic ICL term), each the median of repeats interleaved in
+one run, at the table 8.1 truth. Ratios (b)/(a) and (c)/(b) are what to read on this
+shared machine. Also the compile times (first call).
+
+Output: reports/bench/triaxial_gradient.json. Usage: python benchmarks/triaxial_gradient.py
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import jax
+from _benchutil import OUT_DIR, REPO, write_json
+
+from bayesgran.constitutive import CAMBRIA_SAND, CHANGHE_ROCKFILL
+from bayesgran.constitutive.adaptive import simulate_programme_adaptive
+from bayesgran.inference import triaxial as tx
+from bayesgran.kinds import _triaxial_spec, load_data
+from bayesgran.scene import load_scene
+
+TRUTH = {"rockfill_triaxial": CHANGHE_ROCKFILL, "cambria_triaxial": CAMBRIA_SAND}
+REPEATS = 30
+
+
+def _timed(fn, x):
+    t = time.perf_counter()
+    jax.block_until_ready(fn(x))
+    return time.perf_counter() - t
+
+
+def main():
+    results = {}
+    for name, truth in TRUTH.items():
+        scene = load_scene(REPO / "models" / f"{name}.toml")
+        spec = _triaxial_spec(scene)
+        prog = tx.programme(*load_data(scene))
+        x = np.array([getattr(truth, n) for n in spec.free_in_order])
+
+        def forward(v, prog=prog, spec=spec):
+            r = simulate_programme_adaptive(tx._full_theta(v, spec), prog.p0, prog.e_init,
+                                            prog.axial_strain, prog.drained, e1_eval=prog.e1,
+                                            rtol=spec.rtol, atol=spec.atol,
+                                            max_steps=spec.max_steps)
+            return r.q, r.n_rhs
+
+        fwd = jax.jit(forward)
+        jac = jax.jit(tx.make_simulator(prog, spec))
+        model = tx.build_triaxial_model(prog, spec)
+        logp, dlogp = model.compile_logp(), model.compile_dlogp()
+        point = model.initial_point()
+        for rv in model.free_RVs:          # move the free parameters to the truth
+            if rv.name in spec.free_in_order:
+                tr = model.rvs_to_transforms[rv]
+                value = np.asarray(getattr(truth, rv.name))
+                point[model.rvs_to_values[rv].name] = (
+                    tr.forward(value, *rv.owner.inputs).eval() if tr else value)
+        compile_s = {"forward": _timed(fwd, x), "jacobian": _timed(jac, x)}
+        t = time.perf_counter()
+        logp(point), dlogp(point)
+        compile_s["pymc_logp_dlogp"] = time.perf_counter() - t
+        runs = {"forward": [], "jacobian": [], "pymc_logp_dlogp": []}
+        for _ in range(REPEATS):
+            runs["forward"].append(_timed(fwd, x))
+            runs["jacobian"].append(_timed(jac, x))
+            t = time.perf_counter()
+            logp(point), dlogp(point)
+            runs["pymc_logp_dlogp"].append(time.perf_counter() - t)
+        med = {k: statistics.median(v) for k, v in runs.items()}
+        n_rhs = int(np.sum(np.asarray(fwd(x)[1])))
+        results[name] = {"n_tests": len(prog.names), "n_free": len(spec.free_in_order),
+                         "n_points": int(prog.mask.sum()), "rhs_evaluations": n_rhs,
+                         "compile_s": compile_s, "median_s": med,
+                         "jacobian_over_forward": med["jacobian"] / med["forward"],
+                         "pymc_over_jacobian": med["pymc_logp_dlogp"] / med["jacobian"]}
+        print(f"{name}: {len(prog.names)} tests, {len(spec.free_in_order)} free, "
+              f"forward {1e3 * med['forward']:.2f} ms, with Jacobian "
+              f"{1e3 * med['jacobian']:.2f} ms ({results[name]['jacobian_over_forward']:.1f}x), "
+              f"PyMC logp+dlogp {1e3 * med['pymc_logp_dlogp']:.2f} ms; compile "
+              f"{compile_s['jacobian']:.1f} s")
+    print(f"wrote {write_json(OUT_DIR / 'triaxial_gradient.json', results)}")
+
+
+if __name__ == "__main__":
+    main()
