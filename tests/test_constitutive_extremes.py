@@ -180,4 +180,7 @@ def test_fixed_step_schemes_refuse_to_cross_a_drained_limit_point(scheme, n_step
     e1_stop = float(path.e1[np.argmax(np.asarray(path.q) == float(path.q[-1]))])
     assert 0.005 < e1_stop < 0.03                       # frozen near the limit point
     assert np.all(np.isfinite(np.asarray(path.q)))
-    assert int(simulate_triaxial_adaptive(LIMIT_POINT, 400.0, 0.35, 0.25, True).status) != 0
+    for rtol in (1e-3, 1e-6):        # a loose tolerance stepped over it before the guard
+        adaptive = simulate_triaxial_adaptive(LIMIT_POINT, 400.0, 0.35, 0.25, True, rtol=rtol,
+                                              atol=rtol / 100)
+        assert int(adaptive.status) == 2

@@ -14,7 +14,11 @@ is relative to p0 for the stresses and the plastic work and absolute for strains
 
 Status: 0 ok; 1 the step limit ``max_steps`` (accepted + rejected attempts) was hit
 before the final strain; 2 a non-finite state or ``p <= 0`` that step-size reduction
-could not avoid (step below ``1e-12 * axial_strain``), e.g. undrained liquefaction.
+could not avoid (step below ``1e-12 * axial_strain``), e.g. undrained liquefaction,
+or a drained limit point (a step across a sign change of
+:func:`~bayesgran.constitutive.model.drainage_determinant` is rejected like a
+non-finite one, so a loose rtol cannot step over the singularity; the determinant
+comes with the FSAL evaluation at no extra cost).
 On failure the outputs beyond the last accepted e1 are frozen at the last accepted
 state (finite); a likelihood should treat ``status != 0`` as a simulation failure.
 
@@ -40,7 +44,13 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
 import numpy as np
 
-from .model import Params, isotropic_plastic_work, shearing_void_ratio, triaxial_rates
+from .model import (
+    Params,
+    isotropic_plastic_work,
+    shearing_void_ratio,
+    triaxial_rates,
+    triaxial_rates_and_determinant,
+)
 
 __all__ = ["AdaptivePath", "simulate_programme_adaptive", "simulate_triaxial_adaptive"]
 
@@ -103,6 +113,11 @@ def _path(theta, p0, e_init, axial_strain, drained, e1_eval, rtol, atol, max_ste
     def f(y):
         return jnp.stack(triaxial_rates(y[0], y[1], y[4], y[5], theta, e_s0, drained, jnp))
 
+    def f_det(y):
+        rates, det = triaxial_rates_and_determinant(y[0], y[1], y[4], y[5], theta, e_s0,
+                                                    drained, jnp)
+        return jnp.stack(rates), jnp.sign(det)
+
     def write(out, idx, t0, t1, y0, q_mat, h):
         # fill out[idx], ... for every output point ts[k] <= t1 (ts sorted)
         def cond(c):
@@ -119,7 +134,7 @@ def _path(theta, p0, e_init, axial_strain, drained, e1_eval, rtol, atol, max_ste
 
     zero = jnp.zeros_like(p0)
     y0 = jnp.stack([p0, zero, zero, zero, e_s0, w_p0])
-    f0 = f(y0)
+    f0, sign0 = f_det(y0)
     out0 = jnp.zeros((n_out, 6), dtype=jnp.float64) + y0
     out0, idx0 = write(out0, jnp.int32(0), zero, zero, y0, jnp.zeros((6, 4)), zero)
     h_init = jax.lax.stop_gradient(jnp.asarray(h0 * t_end if h0 is not None else 1e-4 * t_end,
@@ -138,13 +153,14 @@ def _path(theta, p0, e_init, axial_strain, drained, e1_eval, rtol, atol, max_ste
         for i in range(1, 6):
             ks.append(f(y + h * sum(a * k for a, k in zip(_A[i], ks))))
         y_new = y + h * sum(float(b) * k for b, k in zip(_B, ks) if b != 0.0)
-        f_new = f(y_new)
+        f_new, sign_new = f_det(y_new)
         ks.append(f_new)
         kmat = jnp.stack(ks)                                # (7, 6)
         err_vec = h * (jnp.asarray(_E) @ kmat)
         tol = atol * scale + rtol * jnp.maximum(jnp.abs(y), jnp.abs(y_new))
         err = jnp.sqrt(jnp.mean((err_vec / tol) ** 2))
-        err = jax.lax.stop_gradient(jnp.where(_bad(y_new) | ~jnp.all(jnp.isfinite(kmat)), jnp.inf, err))
+        bad = _bad(y_new) | ~jnp.all(jnp.isfinite(kmat)) | (sign_new != sign0)
+        err = jax.lax.stop_gradient(jnp.where(bad, jnp.inf, err))
         accept = err <= 1.0
         err_c = jnp.maximum(err, 1e-10)
         fac_acc = _SAFETY * err_c ** (-_BETA1) * err_prev ** _BETA2

@@ -59,6 +59,7 @@ __all__ = [
     "shearing_void_ratio",
     "state_parameter",
     "triaxial_rates",
+    "triaxial_rates_and_determinant",
     "triaxial_rates_compliance",
     "virtual_peak_ratio",
 ]
@@ -325,11 +326,16 @@ def triaxial_rates(p, q, e, w_p, theta, e_s0, drained, xp=np):
     (dp, dq) = D_ep (d eps_v, d eps_s). ``drained`` may be an array of 0/1 (it is
     selected with ``where``), so drained and undrained tests can share one vmap.
     """
+    return triaxial_rates_and_determinant(p, q, e, w_p, theta, e_s0, drained, xp)[0]
+
+
+def triaxial_rates_and_determinant(p, q, e, w_p, theta, e_s0, drained, xp=np):
+    """(:func:`triaxial_rates`, :func:`drainage_determinant`) from one material state."""
     ms = material_state(p, q, e, w_p, theta, xp)
     (d11, d12, d21, d22), c_v, c_s, det = _drainage_system(ms, drained, xp)
     dv = c_s / det
     ds = -c_v / det
-    return _rates(p, q, dv, ds, d11 * dv + d12 * ds, d21 * dv + d22 * ds, ms, e_s0, xp)
+    return _rates(p, q, dv, ds, d11 * dv + d12 * ds, d21 * dv + d22 * ds, ms, e_s0, xp), det
 
 
 def _drainage_system(ms, drained, xp):
