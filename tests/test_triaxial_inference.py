@@ -179,3 +179,36 @@ def test_read_truth(tmp_path):
     bad.write_text("material,parameter,value\nx,G0\n")
     with pytest.raises(DataError, match="row 2"):
         tx.read_truth(bad, "x")
+
+
+@pytest.mark.slow
+def test_identification_per_test_group():
+    import xarray as xr
+
+    from bayesgran._arviz import az
+
+    prog = _small_programme()
+    spec = _spec(free=("G0", "lam", "M", "N", "H0"))
+    rng = np.random.default_rng(0)
+    truth = {n: getattr(CHANGHE_ROCKFILL, n) for n in spec.free_in_order}
+
+    def ds(spread):
+        data = {n: (("chain", "draw"), v * np.exp(spread * rng.standard_normal((1, 400))))
+                for n, v in truth.items()}
+        data.update({s: (("chain", "draw"), np.full((1, 400), 0.02))
+                     for s in ("sigma_q", "sigma_eps_v", "sigma_u")})
+        data["sigma_e"] = (("chain", "draw"), np.full((1, 400), 0.002))
+        return xr.Dataset(data)
+
+    idata = az.InferenceData(posterior=ds(0.01), prior=ds(1.0))
+    r = tx.identification(idata, prog, spec)
+    assert r["groups"] == ["D1200", "U1200", "all drained", "all undrained", "isotropic",
+                           "all"]
+    c = dict(zip(r["groups"], np.array(r["contraction"])))
+    assert np.all((c["all"] >= 0) & (c["all"] <= 1))
+    iso = dict(zip(r["parameters"], c["isotropic"]))
+    assert iso["G0"] == pytest.approx(0, abs=1e-12) and iso["M"] == pytest.approx(0, abs=1e-12)
+    assert iso["lam"] > 0.5                  # 15 points of e(p) at sd 0.002 pin lambda
+    # more data never identifies less
+    assert np.all(c["all"] >= c["D1200"] - 1e-12) and np.all(c["all"] >= c["isotropic"] - 1e-12)
+    assert r["posterior_log_contraction"] == pytest.approx([1 - 1e-4] * 5, abs=1e-3)

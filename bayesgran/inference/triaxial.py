@@ -632,7 +632,8 @@ def calibrate_triaxial(tests, isotropic, spec: TriaxialSpec, sampler,
     Groups added to the sampler's: ``prior`` (the parameters' prior draws, for the
     posterior/prior contraction), ``predictions`` (:func:`predict_paths`, dims chain=1,
     draw, test, step) and ``constant_data`` (the programme). Posterior attrs: the
-    fixed values, the integrator settings and the truth when given (JSON).
+    fixed values, the integrator settings, the truth when given and
+    :func:`identification` (JSON).
     """
     import json
 
@@ -650,9 +651,76 @@ def calibrate_triaxial(tests, isotropic, spec: TriaxialSpec, sampler,
     pred = pred.assign({k: pred[k].expand_dims(chain=1) for k in pred.data_vars
                         if "draw" in pred[k].dims})
     idata.add_groups(predictions=pred, constant_data=_constant_data(prog))
+    idata.posterior.attrs["identification"] = json.dumps(identification(idata, prog, spec))
     idata.posterior.attrs.update(
         scene_kind="triaxial", fixed=json.dumps(dict(spec.fixed)),
         free=json.dumps(list(spec.free_in_order)), rtol=spec.rtol, atol=spec.atol,
         max_steps=spec.max_steps, scheme="adaptive Dormand-Prince 5(4)",
         truth=json.dumps(dict(truth)) if truth else "")
     return idata
+
+
+# --- which tests identify which parameter ---------------------------------------------
+
+def identification(idata, prog: Programme, spec: TriaxialSpec) -> dict:
+    """Linearised posterior/prior contraction of each free parameter, per test group.
+
+    At the posterior mean, the Fisher information of a group of tests is
+    ``F = sum J^T J / sd^2`` over its points (``J`` from the simulator's Jacobian, sd
+    from the noise model at the posterior mean noise), in log parameters (all 12 are
+    positive). With the prior's variance of each log parameter (from the ``prior``
+    group) as a diagonal Gaussian prior, the contraction is
+    ``1 - var_(prior + F) / var_prior`` per parameter: 1 when that group alone pins
+    the parameter down, 0 when it says nothing about it. Groups: every test, all
+    drained, all undrained, the isotropic tests and everything ("all"), whose row can
+    be checked against the sampled posterior (``posterior_log_contraction``).
+    Returns a JSON-able dict: ``parameters``, ``groups``, ``contraction`` (groups x
+    parameters) and ``posterior_log_contraction``.
+    """
+    post = idata.posterior
+    free = list(spec.free_in_order)
+    x = np.array([float(post[n].mean()) for n in free])
+    _, _, jac = (np.asarray(a) for a in jax.jit(make_simulator(prog, spec))(x))
+    jac_log = jac * x                                           # d y / d ln theta
+    sd_second = np.where(prog.drained, _mean(post, "sigma_eps_v"), _mean(post, "sigma_u"))
+    sd = np.stack([np.broadcast_to((_mean(post, "sigma_q") * prog.scale_q)[:, None],
+                                   prog.mask.shape),
+                   np.broadcast_to((sd_second * prog.scale_second)[:, None], prog.mask.shape)])
+    w = prog.mask[None] / sd**2                                 # (2, tests, points)
+    fisher = np.einsum("ctp,ctpi,ctpj->tij", w, jac_log, jac_log)
+    groups = {name: fisher[i] for i, name in enumerate(prog.names)}
+    groups["all drained"] = fisher[prog.drained].sum(axis=0)
+    groups["all undrained"] = fisher[~prog.drained].sum(axis=0)
+    iso = _isotropic_fisher(prog, spec, post, free, x)
+    if iso is not None:
+        groups["isotropic"] = iso
+    groups["all"] = fisher.sum(axis=0) + (0.0 if iso is None else iso)
+    prior_var = np.array([np.var(np.log(idata.prior[n].values)) for n in free])
+    contraction = {}
+    for name, f in groups.items():
+        cov = np.linalg.inv(np.diag(1.0 / prior_var) + f)
+        contraction[name] = (1.0 - np.diag(cov) / prior_var).tolist()
+    post_var = np.array([np.var(np.log(post[n].values)) for n in free])
+    return {"parameters": free, "groups": list(groups), "at": "posterior mean",
+            "contraction": [contraction[g] for g in groups],
+            "posterior_log_contraction": (1.0 - post_var / prior_var).tolist()}
+
+
+def _mean(post, name):
+    return float(post[name].mean()) if name in post else np.inf
+
+
+def _isotropic_fisher(prog, spec, post, free, x):
+    if not prog.iso_names:
+        return None
+    mask = prog.iso_mask
+    p = jnp.asarray(prog.iso_p[mask])
+    e_init = jnp.asarray(np.broadcast_to(prog.iso_e_init[:, None], mask.shape)[mask])
+
+    def e_model(log_x):
+        th = _full_theta(jnp.exp(log_x), spec)
+        return cm.icl_void_ratio(p, cm.icl_pressure(e_init, th.N, th.lam, jnp), th.N,
+                                 th.lam, jnp)
+
+    jac = np.asarray(jax.jacfwd(e_model)(jnp.log(jnp.asarray(x))))
+    return jac.T @ jac / _mean(post, "sigma_e") ** 2

@@ -456,6 +456,28 @@ def parameter_section(idata) -> str:
     return "\n".join(parts)
 
 
+def identification_section(idata) -> str | None:
+    """The per-test contraction table of ``posterior.attrs["identification"]``."""
+    ident = _json_attr(idata.posterior.attrs, "identification", None)
+    if not ident:
+        return None
+    params = ident["parameters"]
+    body = [[cell(html.escape(g), "name")]
+            + [cell(f'<span style="background:rgba(33,113,181,{max(0.0, v):.2f});'
+                    f'padding:0 4px">{v:.2f}</span>') for v in row]
+            for g, row in zip(ident["groups"], ident["contraction"])]
+    body.append([cell("sampled posterior (all)", "name")]
+                + [cell(f"{v:.3f}") for v in ident["posterior_log_contraction"]])
+    return (table(["tests", *params], body, "params")
+            + "<p>Linearised contraction of each log parameter when only that group of "
+              "tests is used: 1 - var/var_prior with the Fisher information of the group "
+              f"at the {html.escape(ident.get('at', 'posterior mean'))} (simulator "
+              "Jacobian, noise model) and a Gaussian prior with the prior's variance of "
+              "the log parameter. 1: that group alone pins the parameter down; 0: it says "
+              "nothing about it. The last row is the same quantity from the posterior "
+              "draws, against which the linearised 'all' row can be checked.</p>")
+
+
 # --- section 4: run facts -----------------------------------------------------------------
 
 def run_facts(idata) -> dict[str, object]:
@@ -569,7 +591,9 @@ def triaxial_sections(idata, out_dir) -> list[tuple[str, str]]:
         "states of the triaxial tests, which lie near the RCL of their own B_lambda "
         "when the tests reach critical state.</p>")
     paths = _STYLE + paths
+    ident = identification_section(idata)
     return [("Triaxial tests: observed curves and posterior predictive bands", paths),
             ("e - ln p: compression lines and end-of-test states", elnp),
             ("Parameters: truth, intervals and contraction", parameter_section(idata)),
+            *([("Which tests identify which parameter", ident)] if ident else []),
             ("Run facts", run_section(idata, prog))]
