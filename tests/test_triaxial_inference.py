@@ -212,3 +212,20 @@ def test_identification_per_test_group():
     # more data never identifies less
     assert np.all(c["all"] >= c["D1200"] - 1e-12) and np.all(c["all"] >= c["isotropic"] - 1e-12)
     assert r["posterior_log_contraction"] == pytest.approx([1 - 1e-4] * 5, abs=1e-3)
+
+
+def test_isotropic_fit_recovers_the_icl_of_exact_data():
+    from bayesgran.constitutive import CAMBRIA_SAND
+
+    for truth, e_init, p in ((CHANGHE_ROCKFILL, 0.35, np.geomspace(50, 4000, 15)),
+                             (CAMBRIA_SAND, 0.52, np.geomspace(500, 70000, 15))):
+        e = cm.icl_void_ratio(p, cm.icl_pressure(e_init, truth.N, truth.lam), truth.N,
+                              truth.lam)
+        tests = [TriaxialTest("A", True, 100.0, np.array([0.01, 0.02, 0.03]), np.ones(3),
+                              eps_v=np.ones(3), metadata={"e_init": e_init})]
+        prog = tx.programme(tests, [IsotropicTest(e, p, metadata={"e_init": e_init})])
+        spec = tx.TriaxialSpec(free=("N", "lam"), fixed={
+            n: getattr(truth, n) for n in PARAM_NAMES if n not in ("N", "lam")})
+        fit = tx.isotropic_fit(prog, spec)
+        assert fit["N"] == pytest.approx(truth.N, rel=1e-4)
+        assert fit["lam"] == pytest.approx(truth.lam, rel=1e-5)

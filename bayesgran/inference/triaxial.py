@@ -298,6 +298,8 @@ def build_triaxial_model(prog: Programme, spec: TriaxialSpec, source=None):
     op = ProgrammeOp(prog, spec, key=id(prog))
     with pm.Model(coords=coords) as model:
         theta = {name: make_prior(name, priors[name], None, source) for name in free}
+        for name, value in isotropic_fit(prog, spec).items():   # the start, not the prior
+            model.set_initval(theta[name], value)
         x = pt.stack([theta[n] for n in free])
         y, failed, _ = op(x)
         pm.Potential("simulation_failed",
@@ -316,6 +318,42 @@ def build_triaxial_model(prog: Programme, spec: TriaxialSpec, source=None):
         if prog.iso_names:
             _isotropic_term(prog, theta, spec, priors, source)
     return model
+
+
+def isotropic_fit(prog: Programme, spec: TriaxialSpec) -> dict[str, float]:
+    """Least-squares N and lam of the ICL through the isotropic tests (the free ones).
+
+    Used only as the starting point of the optimisation before sampling (as the
+    thesis calibrates the compression lines on isotropic tests first): without it the
+    optimiser can settle on a mode whose ICL misses the isotropic data (measured on
+    Cambria sand: every start ended at lam = 2.1 against 1.12, with a fitted void-ratio
+    noise of 0.12 against 0.002). A grid over ln N in [-3, 20] and ln lam in
+    [ln 0.02, ln 5], then ``scipy.optimize.least_squares`` in (ln N, ln lam).
+    """
+    from scipy.optimize import least_squares
+
+    free = [n for n in ("N", "lam") if n in spec.free]
+    if not prog.iso_names or not free:
+        return {}
+    m = prog.iso_mask
+    p, e = prog.iso_p[m], prog.iso_e[m]
+    e_init = np.broadcast_to(prog.iso_e_init[:, None], m.shape)[m]
+
+    def resid(z):
+        N, lam = np.exp(z)
+        if "N" not in free:
+            N = spec.fixed["N"]
+        if "lam" not in free:
+            lam = spec.fixed["lam"]
+        with np.errstate(over="ignore", invalid="ignore"):
+            r = cm.icl_void_ratio(p, cm.icl_pressure(e_init, N, lam), N, lam) - e
+        return np.where(np.isfinite(r), r, 10.0)
+
+    grid = [(a, b) for a in np.arange(-3.0, 20.01, 0.25)
+            for b in np.linspace(np.log(0.02), np.log(5.0), 40)]
+    z0 = min(grid, key=lambda z: float(np.sum(resid(np.array(z)) ** 2)))
+    z = least_squares(resid, np.array(z0)).x
+    return {n: float(np.exp(z[i])) for i, n in enumerate(("N", "lam")) if n in free}
 
 
 def _isotropic_term(prog: Programme, theta, spec: TriaxialSpec, priors, source):
@@ -355,14 +393,16 @@ NUTS_SAMPLERS = ("pymc", "numpyro", "blackjax")
 JAX NUTS run through ``pm.sample(nuts_sampler=...)`` (the graph translated to JAX)."""
 
 
-def laplace_start(model, chains: int, seed: int, n_starts: int = 16, n_refine: int = 4):
+def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: int = 4):
     """Start at the posterior mode with its Laplace covariance (unconstrained space).
 
     The posterior of a programme has many local modes (most with a large noise sd
     absorbing a poor fit: on the rockfill programme 3 of 12 L-BFGS runs from jittered
     starts reached the mode at the truth, the others stopped 300-2000 logp units
-    below it). So: 25 L-BFGS-B iterations from each of ``n_starts`` points (the
-    model's initial point and jittered ones, uniform +-1 in the unconstrained space,
+    below it; on Cambria sand 16 scouts all missed it, by 390 logp units, and 64
+    found it once). So: 25 L-BFGS-B iterations from each of ``n_starts`` points (the
+    model's initial point, with N and lam from :func:`isotropic_fit`, and jittered
+    ones, uniform +-1 in the unconstrained space, the first half keeping N and lam;
     skipping those whose simulation fails), the best ``n_refine`` continued to
     convergence and the best optimum kept (``map_logps`` in the returned info, so a
     report can show how far apart the optima were); then the Hessian by central
@@ -389,8 +429,17 @@ def laplace_start(model, chains: int, seed: int, n_starts: int = 16, n_refine: i
 
     rng = np.random.default_rng(seed)
     starts, tries = [], 0
+    # jitter: the first half of the scouts keep N and lam at the isotropic fit
+    keep = np.zeros(x0.data.size, bool)
+    for name in ("N", "lam"):
+        if name in model.named_vars and model[name] in model.rvs_to_initial_values and \
+                model.rvs_to_initial_values[model[name]] is not None:
+            keep[_slice(x0, model.rvs_to_values[model[name]].name)] = True
     while len(starts) < n_starts and tries < 200:  # the initial point, then jittered ones
-        x = x0.data + (rng.uniform(-1.0, 1.0, x0.data.size) if tries else 0.0)
+        jitter = rng.uniform(-1.0, 1.0, x0.data.size) if tries else 0.0
+        if tries and len(starts) < n_starts // 2:
+            jitter = np.where(keep, 0.0, jitter)
+        x = x0.data + jitter
         tries += 1
         if objective(x)[0] < 1e300:
             starts.append(x)
@@ -433,6 +482,16 @@ def laplace_start(model, chains: int, seed: int, n_starts: int = 16, n_refine: i
         "map_logp_spread": float(max(r.fun for r in runs) - res.fun),
         "map_logps": [float(-r.fun) for r in runs],
         "hessian_evaluations": 2 * mode.size}
+
+
+def _slice(raveled, name: str) -> slice:
+    start = 0
+    for info in raveled.point_map_info:
+        size = int(np.prod(info[1], dtype=int))
+        if info[0] == name:
+            return slice(start, start + size)
+        start += size
+    raise KeyError(name)
 
 
 def sample_triaxial(model, sampler, nuts_sampler: str = "pymc"):
