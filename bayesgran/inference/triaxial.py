@@ -701,7 +701,12 @@ def calibrate_triaxial(tests, isotropic, spec: TriaxialSpec, sampler,
     idata = sample_triaxial(model, sampler, nuts_sampler)
     names = [*spec.free_in_order, *(v for v in ("sigma_q", "sigma_eps_v", "sigma_u", "sigma_e")
                                     if v in model.named_vars)]
-    with model:
+    import warnings
+
+    with model, warnings.catch_warnings():
+        # "The effect of Potentials ... is ignored": wanted here, the contraction is
+        # against the priors as written (simulation_failed is the only potential)
+        warnings.filterwarnings("ignore", "The effect of Potentials", UserWarning)
         prior = pm.sample_prior_predictive(draws=2000, var_names=names,
                                            random_seed=sampler.random_seed)
     idata.extend(prior)
