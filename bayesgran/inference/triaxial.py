@@ -65,8 +65,10 @@ from ..errors import DataError, SceneError, SimulationError
 from .priors import CONSTITUTIVE_PRIORS, make_prior
 from .triaxial_spec import NOISE, TriaxialSpec
 
-__all__ = ["NOISE", "Programme", "TriaxialSpec", "build_triaxial_model", "programme",
-           "failure_counts"]
+__all__ = ["NOISE", "NUTS_SAMPLERS", "CountingNUTS", "Programme", "ProgrammeOp", "TriaxialSpec",
+           "build_triaxial_model", "calibrate_triaxial", "failure_counts", "identification",
+           "isotropic_fit", "laplace_start", "make_simulator", "predict_paths", "programme",
+           "read_truth", "sample_triaxial"]
 
 @dataclass(frozen=True, eq=False)
 class Programme:
