@@ -229,3 +229,16 @@ def test_isotropic_fit_recovers_the_icl_of_exact_data():
         fit = tx.isotropic_fit(prog, spec)
         assert fit["N"] == pytest.approx(truth.N, rel=1e-4)
         assert fit["lam"] == pytest.approx(truth.lam, rel=1e-5)
+
+
+def test_start_values_do_not_touch_the_model():
+    """The ICL start goes to the optimiser, not to model.set_initval: PyMC's
+    log-likelihood computation after sampling refuses models with set initial values."""
+    prog = _small_programme()
+    spec = _spec(free=("lam", "N", "G0"))
+    model = tx.build_triaxial_model(prog, spec)
+    assert all(v is None for v in model.rvs_to_initial_values.values())
+    fit = tx.isotropic_fit(prog, spec)
+    assert set(fit) == {"N", "lam"}
+    from pymc.model.fgraph import fgraph_from_model
+    fgraph_from_model(model)                     # what compute_log_likelihood needs

@@ -300,8 +300,6 @@ def build_triaxial_model(prog: Programme, spec: TriaxialSpec, source=None):
     op = ProgrammeOp(prog, spec, key=id(prog))
     with pm.Model(coords=coords) as model:
         theta = {name: make_prior(name, priors[name], None, source) for name in free}
-        for name, value in isotropic_fit(prog, spec).items():   # the start, not the prior
-            model.set_initval(theta[name], value)
         x = pt.stack([theta[n] for n in free])
         y, failed, _ = op(x)
         pm.Potential("simulation_failed",
@@ -395,7 +393,8 @@ NUTS_SAMPLERS = ("pymc", "numpyro", "blackjax")
 JAX NUTS run through ``pm.sample(nuts_sampler=...)`` (the graph translated to JAX)."""
 
 
-def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: int = 4):
+def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: int = 4,
+                  start_values: Mapping[str, float] | None = None):
     """Start at the posterior mode with its Laplace covariance (unconstrained space).
 
     The posterior of a programme has many local modes (most with a large noise sd
@@ -403,8 +402,9 @@ def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: i
     starts reached the mode at the truth, the others stopped 300-2000 logp units
     below it; on Cambria sand 16 scouts all missed it, by 390 logp units, and 64
     found it once). So: 25 L-BFGS-B iterations from each of ``n_starts`` points (the
-    model's initial point, with N and lam from :func:`isotropic_fit`, and jittered
-    ones, uniform +-1 in the unconstrained space, the first half keeping N and lam;
+    model's initial point, with ``start_values`` such as :func:`isotropic_fit`, and
+    jittered ones, uniform +-1 in the unconstrained space, the first half keeping the
+    start values;
     skipping those whose simulation fails), the best ``n_refine`` continued to
     convergence and the best optimum kept (``map_logps`` in the returned info, so a
     report can show how far apart the optima were); then the Hessian by central
@@ -417,6 +417,16 @@ def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: i
 
     names = [v.name for v in model.value_vars]
     ip = model.initial_point(random_seed=seed)
+    # start values (e.g. isotropic_fit) replace the default initial point; not
+    # model.set_initval, which PyMC's log-likelihood computation refuses afterwards
+    kept = []
+    for name, value in (start_values or {}).items():
+        rv = model[name]
+        tr = model.rvs_to_transforms[rv]
+        vname = model.rvs_to_values[rv].name
+        ip[vname] = np.asarray(tr.forward(np.asarray(value), *rv.owner.inputs).eval()
+                               if tr is not None else value, dtype=float)
+        kept.append(vname)
     x0 = DictToArrayBijection.map({n: ip[n] for n in names})
     logp, dlogp = model.compile_logp(), model.compile_dlogp()
 
@@ -431,12 +441,10 @@ def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: i
 
     rng = np.random.default_rng(seed)
     starts, tries = [], 0
-    # jitter: the first half of the scouts keep N and lam at the isotropic fit
+    # jitter: the first half of the scouts keep the start values
     keep = np.zeros(x0.data.size, bool)
-    for name in ("N", "lam"):
-        if name in model.named_vars and model[name] in model.rvs_to_initial_values and \
-                model.rvs_to_initial_values[model[name]] is not None:
-            keep[_slice(x0, model.rvs_to_values[model[name]].name)] = True
+    for vname in kept:
+        keep[_slice(x0, vname)] = True
     while len(starts) < n_starts and tries < 200:  # the initial point, then jittered ones
         jitter = rng.uniform(-1.0, 1.0, x0.data.size) if tries else 0.0
         if tries and len(starts) < n_starts // 2:
@@ -496,7 +504,8 @@ def _slice(raveled, name: str) -> slice:
     raise KeyError(name)
 
 
-def sample_triaxial(model, sampler, nuts_sampler: str = "pymc"):
+def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
+                    start_values: Mapping[str, float] | None = None):
     """Sample ``model`` with :class:`~bayesgran.inference.calibrate.SamplerSettings`.
 
     Both samplers start from :func:`laplace_start` with a dense mass matrix: the
@@ -522,7 +531,8 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc"):
     before = failure_counts()
     with model:
         starts, mode, cov, start_info = laplace_start(model, sampler.chains,
-                                                      sampler.random_seed)
+                                                      sampler.random_seed,
+                                                      start_values=start_values)
         if nuts_sampler == "pymc":
             with warnings.catch_warnings():   # "QuadPotentialFullAdapt is experimental"
                 warnings.simplefilter("ignore", UserWarning)
@@ -700,7 +710,7 @@ def calibrate_triaxial(tests, isotropic, spec: TriaxialSpec, sampler,
 
     prog = programme(tests, isotropic)
     model = build_triaxial_model(prog, spec, source)
-    idata = sample_triaxial(model, sampler, nuts_sampler)
+    idata = sample_triaxial(model, sampler, nuts_sampler, isotropic_fit(prog, spec))
     names = [*spec.free_in_order, *(v for v in ("sigma_q", "sigma_eps_v", "sigma_u", "sigma_e")
                                     if v in model.named_vars)]
     import warnings
