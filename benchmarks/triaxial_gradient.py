@@ -59,7 +59,8 @@ def main():
         fwd = jax.jit(forward)
         jac = jax.jit(tx.make_simulator(prog, spec))
         model = tx.build_triaxial_model(prog, spec)
-        logp, dlogp = model.compile_logp(), model.compile_dlogp()
+        # one function for both, as NUTS evaluates them (one simulation per call)
+        logp_dlogp = model.compile_fn([model.logp(), model.dlogp()])
         point = model.initial_point()
         for rv in model.free_RVs:          # move the free parameters to the truth
             if rv.name in spec.free_in_order:
@@ -69,14 +70,14 @@ def main():
                     tr.forward(value, *rv.owner.inputs).eval() if tr else value)
         compile_s = {"forward": _timed(fwd, x), "jacobian": _timed(jac, x)}
         t = time.perf_counter()
-        logp(point), dlogp(point)
+        logp_dlogp(point)
         compile_s["pymc_logp_dlogp"] = time.perf_counter() - t
         runs = {"forward": [], "jacobian": [], "pymc_logp_dlogp": []}
         for _ in range(REPEATS):
             runs["forward"].append(_timed(fwd, x))
             runs["jacobian"].append(_timed(jac, x))
             t = time.perf_counter()
-            logp(point), dlogp(point)
+            logp_dlogp(point)
             runs["pymc_logp_dlogp"].append(time.perf_counter() - t)
         med = {k: statistics.median(v) for k, v in runs.items()}
         n_rhs = int(np.sum(np.asarray(fwd(x)[1])))
