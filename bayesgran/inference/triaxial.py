@@ -97,6 +97,12 @@ class Programme:
     iso_e: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     iso_mask: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
 
+    def iso_points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The isotropic points flattened: p (kPa), observed e, and each point's e_init."""
+        m = self.iso_mask
+        return (self.iso_p[m], self.iso_e[m],
+                np.broadcast_to(self.iso_e_init[:, None], m.shape)[m])
+
 
 def _pad(rows: Sequence[np.ndarray], width: int, fill_last: bool) -> np.ndarray:
     out = np.zeros((len(rows), width))
@@ -335,9 +341,7 @@ def isotropic_fit(prog: Programme, spec: TriaxialSpec) -> dict[str, float]:
     free = [n for n in ("N", "lam") if n in spec.free]
     if not prog.iso_names or not free:
         return {}
-    m = prog.iso_mask
-    p, e = prog.iso_p[m], prog.iso_e[m]
-    e_init = np.broadcast_to(prog.iso_e_init[:, None], m.shape)[m]
+    p, e, e_init = prog.iso_points()
 
     def resid(z):
         N, lam = np.exp(z)
@@ -360,12 +364,10 @@ def _isotropic_term(prog: Programme, theta, spec: TriaxialSpec, priors, source):
     xp = pytensor_namespace()
     N = theta["N"] if "N" in theta else spec.fixed["N"]
     lam = theta["lam"] if "lam" in theta else spec.fixed["lam"]
-    m = prog.iso_mask
-    e_init = np.broadcast_to(prog.iso_e_init[:, None], m.shape)[m]
-    p_icl = cm.icl_pressure(e_init, N, lam, xp)
-    e_model = cm.icl_void_ratio(prog.iso_p[m], p_icl, N, lam, xp)
+    p, e, e_init = prog.iso_points()
+    e_model = cm.icl_void_ratio(p, cm.icl_pressure(e_init, N, lam, xp), N, lam, xp)
     sigma_e = make_prior("sigma_e", priors["sigma_e"], None, source)
-    pm.Normal("e_obs", mu=e_model, sigma=sigma_e, observed=prog.iso_e[m])
+    pm.Normal("e_obs", mu=e_model, sigma=sigma_e, observed=e)
 
 
 
@@ -789,9 +791,7 @@ def _mean(post, name):
 def _isotropic_fisher(prog, spec, post, free, x):
     if not prog.iso_names:
         return None
-    mask = prog.iso_mask
-    p = jnp.asarray(prog.iso_p[mask])
-    e_init = jnp.asarray(np.broadcast_to(prog.iso_e_init[:, None], mask.shape)[mask])
+    p, _, e_init = (jnp.asarray(a) for a in prog.iso_points())
 
     def e_model(log_x):
         th = _full_theta(jnp.exp(log_x), spec)
