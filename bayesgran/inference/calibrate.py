@@ -22,7 +22,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import xarray as xr
 
-from .._arviz import az  # noqa: F401  (imported before pymc: silences its notice)
+from .._arviz import az  # imported before pymc: silences its notice
 from .._math import pytensor_namespace
 from ..errors import SceneError
 from ..psd.grading import PERCENTILES, grading_indices
@@ -31,10 +31,13 @@ from .priors import default_priors, make_prior
 from .sieve import (LIKELIHOODS, SieveArrays, class_probabilities, log_class_probs,
                     sieve_arrays, simulate_passing)
 
-__all__ = ["CalibrationSpec", "SamplerSettings", "build_model", "calibrate", "size_grid",
-           "independent_params"]
+__all__ = ["CalibrationSpec", "NOISE_PARAMETERS", "NUTS_SAMPLERS", "SAMPLING_METHODS",
+           "SamplerSettings", "build_model", "calibrate", "independent_params", "size_grid",
+           "smc_sample_stats"]
 
-_NOISE = {"dirichlet_multinomial": "concentration", "normal": "sigma_passing"}
+NOISE_PARAMETERS = {"dirichlet_multinomial": "concentration", "normal": "sigma_passing"}
+"""The noise parameter of each sieve likelihood (Dirichlet-multinomial precision, sd of
+the passing fraction)."""
 
 
 @dataclass(frozen=True)
@@ -74,9 +77,36 @@ class CalibrationSpec:
                                         if self.model == "fredlund" else {}))
 
 
+SAMPLING_METHODS = ("nuts", "smc")
+"""``SamplerSettings.method``: NUTS (default) or sequential Monte Carlo (``pm.sample_smc``:
+gradient-free, copes with multimodal posteriors, estimates the log marginal likelihood)."""
+NUTS_SAMPLERS = ("pymc", "numpyro", "blackjax")
+"""``SamplerSettings.nuts_sampler``: PyMC's NUTS (default) or a JAX NUTS (the PyTensor
+graph translated to JAX; needs ``pip install -e ".[constitutive]"``)."""
+
+
 @dataclass(frozen=True)
 class SamplerSettings:
-    """NUTS settings (PyMC ``pm.sample``); ``random_seed`` makes a run reproducible."""
+    """Sampler settings of a calibration; ``random_seed`` makes a run reproducible.
+
+    Parameters
+    ----------
+    draws : int
+        Posterior draws per chain (NUTS) or particles per chain (SMC).
+    tune : int
+        NUTS tuning steps per chain (not used by SMC, whose stages tune themselves).
+    chains, cores : int
+        Independent chains, and processes running them.
+    target_accept : float
+        NUTS target acceptance rate (not used by SMC).
+    random_seed : int
+    progressbar : bool
+    method : str
+        ``"nuts"`` or ``"smc"`` (:data:`SAMPLING_METHODS`).
+    nuts_sampler : str
+        NUTS implementation, ``"pymc"``, ``"numpyro"`` or ``"blackjax"``
+        (:data:`NUTS_SAMPLERS`); JAX is imported only for the latter two.
+    """
 
     draws: int = 1000
     tune: int = 1000
@@ -85,23 +115,94 @@ class SamplerSettings:
     target_accept: float = 0.9
     random_seed: int = 2020
     progressbar: bool = True
+    method: str = "nuts"
+    nuts_sampler: str = "pymc"
 
     def sample(self, model):
-        """``pm.sample`` of ``model`` with these settings, pointwise log-likelihood stored.
+        """Sample ``model`` with these settings, pointwise log-likelihood stored.
 
+        NUTS runs ``pm.sample`` (with ``nuts_sampler``); SMC runs ``pm.sample_smc`` and
+        stores each chain's log marginal likelihood (see :func:`smc_sample_stats`).
         Once JAX is loaded in this process the chain processes are started with
         ``forkserver``: forking a process that runs JAX's threads can deadlock.
         """
+        if self.method not in SAMPLING_METHODS:
+            raise ValueError(f"method must be one of {SAMPLING_METHODS}, got {self.method!r}")
+        if self.nuts_sampler not in NUTS_SAMPLERS:
+            raise ValueError(f"nuts_sampler must be one of {NUTS_SAMPLERS}, "
+                             f"got {self.nuts_sampler!r}")
+        if self.method == "smc":
+            return self._smc(model)
+        return self._nuts(model)
+
+    def _nuts(self, model):
+        import sys
+
+        import pymc as pm
+
+        common = {"draws": self.draws, "tune": self.tune, "chains": self.chains,
+                  "target_accept": self.target_accept, "random_seed": self.random_seed,
+                  "progressbar": self.progressbar, "idata_kwargs": {"log_likelihood": True}}
+        with model:
+            if self.nuts_sampler == "pymc":
+                idata = pm.sample(cores=self.cores, **common,
+                                  mp_ctx="forkserver" if "jax" in sys.modules else None)
+            else:  # one CPU device: chains one after the other (numpyro) or vmapped
+                method = "sequential" if self.nuts_sampler == "numpyro" else "vectorized"
+                idata = pm.sample(nuts_sampler=self.nuts_sampler,
+                                  nuts_sampler_kwargs={"chain_method": method}, **common)
+        idata.sample_stats.attrs["sampler"] = f"nuts ({self.nuts_sampler})"
+        return idata
+
+    def _smc(self, model):
         import sys
 
         import pymc as pm
 
         with model:
-            return pm.sample(draws=self.draws, tune=self.tune, chains=self.chains,
-                             cores=self.cores, target_accept=self.target_accept,
-                             random_seed=self.random_seed, progressbar=self.progressbar,
-                             mp_ctx="forkserver" if "jax" in sys.modules else None,
-                             idata_kwargs={"log_likelihood": True})
+            idata = pm.sample_smc(draws=self.draws, chains=self.chains, cores=self.cores,
+                                  random_seed=self.random_seed, progressbar=self.progressbar,
+                                  idata_kwargs={"log_likelihood": True},
+                                  mp_ctx="forkserver" if "jax" in sys.modules else None)
+        stats = smc_sample_stats(idata.sample_stats, idata.posterior.sizes["chain"])
+        lml = stats["log_marginal_likelihood"].values
+        idata.posterior.attrs.update(
+            log_marginal_likelihood_mean=float(lml.mean()),
+            log_marginal_likelihood_sd=float(lml.std(ddof=1)) if lml.size > 1 else np.nan)
+        return az.InferenceData(**{g: idata[g] for g in idata.groups() if g != "sample_stats"},
+                                sample_stats=stats)
+
+
+def _per_chain(values, chains: int) -> list[np.ndarray]:
+    """One float array per chain of an SMC stage-wise stat. PyMC stores it (chain, stage)
+    when every chain took the same number of stages, else as one (1, chain) row of lists."""
+    rows = values if values.shape[0] == chains else values[0]
+    return [np.asarray(row, dtype=float).ravel() for row in rows]
+
+
+def smc_sample_stats(stats: xr.Dataset, chains: int) -> xr.Dataset:
+    """The ``sample_stats`` of ``pm.sample_smc`` as plain arrays on dim ``chain``.
+
+    PyMC keeps SMC's stats per tempering stage in object arrays (which NetCDF cannot
+    store); kept here: ``log_marginal_likelihood`` of each chain (the value at its last
+    stage, beta = 1; natural log, the density's units cancel in Bayes factors), the
+    number of stages ``smc_stages`` and the acceptance rate of the last stage.
+    """
+    lml = _per_chain(stats["log_marginal_likelihood"].values, chains)
+    out = xr.Dataset(
+        {"log_marginal_likelihood": ("chain", [row[-1] for row in lml],
+                                     _attrs("log marginal likelihood (SMC)", "1")),
+         "smc_stages": ("chain", [row.size for row in lml],
+                        _attrs("tempering stages", "count"))},
+        coords={"chain": np.arange(chains)})
+    for name in ("accept_rate", "mean_accept_rate"):
+        if name in stats:
+            out["final_accept_rate"] = ("chain", [r[-1] for r in _per_chain(
+                stats[name].values, chains)], _attrs("acceptance rate, last stage", "1"))
+    out.attrs.update({k: v for k, v in stats.attrs.items() if not k.startswith("_")})
+    out.attrs.update(sampler="smc", draws=int(stats.attrs["_n_draws"]),
+                     sampling_time=float(stats.attrs["_t_sampling"]))
+    return out
 
 
 def size_grid(arr: SieveArrays, n: int = 100) -> np.ndarray:
@@ -111,7 +212,7 @@ def size_grid(arr: SieveArrays, n: int = 100) -> np.ndarray:
 
 def _priors(spec: CalibrationSpec, dmax_ref: float, psd, source):
     priors = default_priors(spec.model, dmax_ref)
-    allowed = set(psd.params) | {_NOISE[spec.likelihood]}
+    allowed = set(psd.params) | {NOISE_PARAMETERS[spec.likelihood]}
     for name, prior in spec.priors.items():
         if name not in allowed:
             raise SceneError(f"no parameter '{name}' in model '{spec.model}' with the "
@@ -166,7 +267,7 @@ def build_model(curves, spec: CalibrationSpec, source: str | None = None,
         theta = {name: value if value.ndim == 0 else value[:, None]
                  for name, value in psd_params(psd, spec, priors, source).items()}
         dmax = arr.dmax[:, None]
-        noise = _NOISE[spec.likelihood]
+        noise = NOISE_PARAMETERS[spec.likelihood]
         scale = make_prior(noise, priors[noise], None if noise in spec.shared else "sample",
                            source)
         scale = scale if noise in spec.shared else scale[:, None]
@@ -201,7 +302,8 @@ def _derived(idata, spec, arr, grid, random_seed):
     post = idata.posterior
     n_s = len(arr.samples)
     theta = _draws(post, psd.params, n_s)
-    noise = _draws(post, [_NOISE[spec.likelihood]], n_s)[_NOISE[spec.likelihood]]
+    noise_name = NOISE_PARAMETERS[spec.likelihood]
+    noise = _draws(post, [noise_name], n_s)[noise_name]
     dmax = arr.dmax
     dims = ("chain", "draw", "sample")
     for name, value in grading_indices(psd, theta, dmax).items():
@@ -255,7 +357,7 @@ def _constant_data(idata, arr, spec, grid):
 def calibrate(curves, spec: CalibrationSpec = CalibrationSpec(),
               sampler: SamplerSettings = SamplerSettings(), source: str | None = None,
               psd_params=independent_params, coords=None):
-    """Calibrate a PSD model on sieve curves with NUTS.
+    """Calibrate a PSD model on sieve curves (NUTS or SMC, as ``sampler`` says).
 
     Parameters
     ----------
