@@ -12,7 +12,8 @@ an optional model comparison and the output folder::
     samples = ["VS=20MPa"]                    # default: every curve in the file
 
     [model]
-    psd = "tong"                       # tong, ggsm, gaudin_meloy, fredlund, rosin_rammler, lognormal
+    psd = "tong"                       # tong, ggsm, gaudin_meloy, fredlund, rosin_rammler,
+                                       # lognormal
     shared = []                        # parameters common to all curves
     dmax_mm = 2.0                      # default: the data's dmax_mm column, else the
                                        # smallest sieve passing 100 %
@@ -26,11 +27,14 @@ an optional model comparison and the output folder::
     kappa_p = { dist = "LogNormal", mu = 0.0, sigma = 1.0 }
 
     [sampler]
-    draws = 1000
-    tune = 1000
+    method = "nuts"                    # or "smc" (pm.sample_smc; PSD scenes): gradient-free,
+                                       # multimodal posteriors, log marginal likelihood
+    nuts_sampler = "pymc"              # or "numpyro", "blackjax" (JAX NUTS; not with smc)
+    draws = 1000                       # per chain (SMC: particles per chain)
+    tune = 1000                        # NUTS only
     chains = 4
     cores = 2
-    target_accept = 0.9
+    target_accept = 0.9                # NUTS only
     random_seed = 2020
 
     [compare]
@@ -60,20 +64,37 @@ an optional model comparison and the output folder::
     [output]
     dir = "reports/demo"               # relative to the working directory
 
-Every key is checked; a mistake is reported with the file and the dotted key.
+Every key is checked before anything runs; a mistake is reported with the file and the
+dotted key, at any depth (``priors.kappa_p.sigma``, ``evolution.lambda_p.fixed.w_ref``):
+an unknown key (with the closest valid one), a data file that does not exist, a prior
+for a parameter the model does not have, a free parameter without a prior, and a unit
+mismatch. Units: a key ending in a unit (``dmax_mm``, ``d0_mm``) takes a number in that
+unit, and a value written with a unit (``"2 mm"``, ``"2000 um"``) is refused with the
+number to write; metadata columns named with a unit (``stress_kPa``) must agree with what
+reads them: ``[evolution] scale`` must convert the covariate's unit to ``units``, the
+Markov stress column is in kPa, the initial-range column in mm.
 """
 
 from __future__ import annotations
 
+import difflib
+import importlib.metadata
+import importlib.util
+import math
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from .errors import SceneError
-from .inference.calibrate import CalibrationSpec, SamplerSettings
 from .evolution.laws import LAWS, get_law
+from .inference.calibrate import (NOISE_PARAMETERS, NUTS_SAMPLERS, SAMPLING_METHODS,
+                                  CalibrationSpec, SamplerSettings)
 from .inference.derived import IndexSpec
-from .inference.evolution import EvolutionSpec, LawSpec
+from .inference.evolution import EvolutionSpec, LawSpec, default_law_priors
+from .inference.priors import ALLOWED_DISTS, default_priors
 from .inference.sieve import LIKELIHOODS
 from .psd.models import MODELS
 
@@ -86,8 +107,8 @@ _SCHEMA = {
     "model": {"psd": str, "shared": list, "dmax_mm": float, "fredlund_dm_mm": float},
     "likelihood": {"kind": str, "resolution": float, "noise_per_sample": bool},
     "priors": None,  # free-form: parameter name -> prior spec, checked when the model is built
-    "sampler": {"draws": int, "tune": int, "chains": int, "cores": int,
-                "target_accept": float, "random_seed": int},
+    "sampler": {"method": str, "nuts_sampler": str, "draws": int, "tune": int, "chains": int,
+                "cores": int, "target_accept": float, "random_seed": int},
     "compare": {"models": list},
     "evolution": {"covariate": str, "scale": float, "units": str, "group": str,
                   "predict_at": list, "lambda_p": dict, "kappa_p": dict},
@@ -115,6 +136,16 @@ replicate breakage matrices, PSDs after compression through the Markov chain, or
 triaxial and isotropic compression tests (the ch. 8 constitutive model; needs JAX)."""
 _LAW_KEYS = {"law": str, "per_group": bool, "fixed": dict, "priors": dict,
              "lambda_initial_from_rd": bool}
+_UNITS = {"um": ("length", 1e-3), "µm": ("length", 1e-3), "mm": ("length", 1.0),
+          "cm": ("length", 10.0), "m": ("length", 1e3),
+          "Pa": ("stress", 1e-3), "kPa": ("stress", 1.0), "MPa": ("stress", 1e3),
+          "GPa": ("stress", 1e6), "N": ("force", 1.0), "kN": ("force", 1e3),
+          "1": ("fraction", 1.0), "pct": ("fraction", 0.01), "%": ("fraction", 0.01)}
+"""Units a key or column name may end in (``dmax_mm``, ``stress_kPa``): quantity and factor
+to mm, kPa, N or a fraction."""
+_ONE_LOAD = np.ones(1)
+"""A load to ask the law-prior table for its parameter names."""
+_NUMBER_WITH_UNIT = re.compile(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(\S+)\s*")
 
 
 @dataclass(frozen=True)
@@ -139,11 +170,63 @@ class Scene:
     isotropic_path: Path | None = None
 
 
+def _did_you_mean(word: str, choices) -> str:
+    """``" (did you mean 'x'?)"`` for the closest of ``choices`` (case-insensitive), or ""."""
+    lower = {str(c).lower(): str(c) for c in choices}
+    close = difflib.get_close_matches(str(word).lower(), list(lower), n=1, cutoff=0.6)
+    return f" (did you mean '{lower[close[0]]}'?)" if close else ""
+
+
+def _unknown_key(key: str, valid, path: Path, dotted: str, where: str) -> SceneError:
+    return SceneError(f"unknown key '{key}'{_did_you_mean(key, valid)}; {where} takes "
+                      f"{sorted(valid)}", path, dotted)
+
+
+def _name_unit(name: str) -> str | None:
+    """The unit a key or column name ends in (``dmax_mm`` -> ``"mm"``), or None."""
+    head, _, unit = name.rpartition("_")
+    return unit if head and unit in _UNITS else None
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _unit_rule(value: str, key: str) -> str | None:
+    """What to write instead of a number given with a unit, e.g. ``dmax_mm = "2000 um"``."""
+    match = _NUMBER_WITH_UNIT.fullmatch(value)
+    want = _name_unit(key.rpartition(".")[2])
+    if match is None or want is None:
+        return None
+    number, unit = float(match[1]), match[2]
+    name = key.rpartition(".")[2]
+    if unit == want:
+        return f"write the number in {want} without its unit: {name} = {number:g}"
+    quantity, factor = _UNITS[want]
+    if _UNITS.get(unit, ("", 0.0))[0] != quantity:
+        return (f"unit mismatch: {name} is a {quantity} in {want}, got {value!r}; write the "
+                f"number in {want}")
+    converted = number * _UNITS[unit][1] / factor
+    return (f"unit mismatch: {name} is in {want}, {value!r} is {converted:g} {want}; write "
+            f"{name} = {converted:g}")
+
+
+def _check_value(item, want: type, path: Path, key: str) -> None:
+    ok = isinstance(item, want) and not (want is int and isinstance(item, bool))
+    if want is float and _number(item):
+        ok = True
+    if ok:
+        return
+    rule = _unit_rule(item, key) if isinstance(item, str) and want is float else None
+    raise SceneError(rule or f"must be {want.__name__}, got {type(item).__name__} {item!r}",
+                     path, key)
+
+
 def _check_types(raw: dict, path: Path) -> None:
     for section, value in raw.items():
         if section not in _SCHEMA:
-            raise SceneError(f"unknown section [{section}]; sections: {sorted(_SCHEMA)}",
-                             path, section)
+            raise SceneError(f"unknown section [{section}]{_did_you_mean(section, _SCHEMA)}; "
+                             f"sections: {sorted(_SCHEMA)}", path, section)
         if not isinstance(value, dict):
             raise SceneError(f"'{section}' must be a table [{section}]", path, section)
         keys = _SCHEMA[section]
@@ -151,15 +234,54 @@ def _check_types(raw: dict, path: Path) -> None:
             continue
         for key, item in value.items():
             if key not in keys:
-                raise SceneError(f"unknown key; [{section}] takes {sorted(keys)}",
-                                 path, f"{section}.{key}")
-            want = keys[key]
-            ok = isinstance(item, want) and not (want is int and isinstance(item, bool))
-            if want is float and isinstance(item, int) and not isinstance(item, bool):
-                ok = True
-            if not ok:
-                raise SceneError(f"must be {want.__name__}, got {type(item).__name__} {item!r}",
-                                 path, f"{section}.{key}")
+                raise _unknown_key(key, keys, path, f"{section}.{key}", f"[{section}]")
+            _check_value(item, keys[key], path, f"{section}.{key}")
+
+
+def _check_prior(prior, path: Path, key: str) -> None:
+    """One prior table ``{ dist = ..., <its arguments> }`` (bayesgran.inference.priors)."""
+    if not isinstance(prior, dict):
+        raise SceneError("a prior is a table, e.g. { dist = \"LogNormal\", mu = 0, sigma = 1 }",
+                         path, key)
+    dist = prior.get("dist")
+    if not isinstance(dist, str) or dist not in ALLOWED_DISTS:
+        raise SceneError(f"prior 'dist' must be one of {sorted(ALLOWED_DISTS)}, got {dist!r}"
+                         f"{_did_you_mean(dist, ALLOWED_DISTS) if dist else ''}", path, key)
+    args = ALLOWED_DISTS[dist]
+    for arg, value in prior.items():
+        if arg != "dist" and arg not in args:
+            raise _unknown_key(arg, args, path, f"{key}.{arg}", f"a {dist} prior")
+    for arg in args:
+        if arg not in prior:
+            raise SceneError(f"a {dist} prior needs {list(args)}; '{arg}' is missing", path,
+                             f"{key}.{arg}")
+        value = prior[arg]
+        if not (_number(value) and math.isfinite(value)):
+            unit = (" (priors are numbers in the parameter's own units, see "
+                    "bayesgran.inference.priors)" if isinstance(value, str) else "")
+            raise SceneError(f"must be a finite number, got {value!r}{unit}", path,
+                             f"{key}.{arg}")
+
+
+def _check_prior_names(priors: dict, free, path: Path, prefix: str, what: str,
+                       fixed: dict | None = None) -> None:
+    """Each prior names a free parameter; ``fixed`` maps held parameters to where."""
+    for name in priors:
+        if fixed and name in fixed:
+            raise SceneError(f"'{name}' is held fixed ({fixed[name]}), so it takes no prior",
+                             path, f"{prefix}.{name}")
+        if name not in free:
+            raise SceneError(f"no parameter '{name}' in {what}{_did_you_mean(name, free)}; "
+                             f"parameters: {sorted(free)}", path, f"{prefix}.{name}")
+
+
+def _check_defaults(free, defaults, priors: dict, path: Path, prefix: str, what: str) -> None:
+    """Every free parameter has a prior: a default one or the scene's."""
+    for name in free:
+        if name not in defaults and name not in priors:
+            raise SceneError(f"free parameter '{name}' of {what} has no default prior; give "
+                             f"one, e.g. {name} = {{ dist = \"LogNormal\", mu = 0.0, "
+                             "sigma = 1.0 }", path, f"{prefix}.{name}")
 
 
 def _str_list(value, path, key, allowed=None) -> tuple[str, ...]:
@@ -168,7 +290,8 @@ def _str_list(value, path, key, allowed=None) -> tuple[str, ...]:
     if allowed is not None:
         bad = [v for v in value if v not in allowed]
         if bad:
-            raise SceneError(f"unknown {bad}; choose from {sorted(allowed)}", path, key)
+            raise SceneError(f"unknown {bad}{_did_you_mean(bad[0], allowed)}; choose from "
+                             f"{sorted(allowed)}", path, key)
     return tuple(value)
 
 
@@ -178,7 +301,7 @@ def _positive(value, path, key, integer=False):
     return int(value) if integer and value is not None else value
 
 
-def _sampler(raw: dict, path: Path) -> SamplerSettings:
+def _sampler(raw: dict, path: Path, kind: str) -> SamplerSettings:
     s = raw.get("sampler", {})
     for key in ("draws", "tune", "chains", "cores"):
         _positive(s.get(key), path, f"sampler.{key}")
@@ -186,33 +309,101 @@ def _sampler(raw: dict, path: Path) -> SamplerSettings:
         raise SceneError(f"must be >= 0, got {s['random_seed']}", path, "sampler.random_seed")
     if "target_accept" in s and not 0.5 <= s["target_accept"] < 1:
         raise SceneError("must be in [0.5, 1)", path, "sampler.target_accept")
+    _sampler_choice(s, path, kind)
     return SamplerSettings(**{k: (float(v) if k == "target_accept" else v)
                               for k, v in s.items()})
+
+
+def _sampler_choice(s: dict, path: Path, kind: str) -> None:
+    """``method`` and ``nuts_sampler``: known, suited to the scene kind, installed."""
+    for key, choices in (("method", SAMPLING_METHODS), ("nuts_sampler", NUTS_SAMPLERS)):
+        if key in s and s[key] not in choices:
+            raise SceneError(f"must be one of {list(choices)}, got {s[key]!r}"
+                             f"{_did_you_mean(s[key], choices)}", path, f"sampler.{key}")
+        if key in s and kind == "triaxial":
+            raise SceneError("a triaxial scene samples with NUTS from its Laplace start; "
+                             "choose the implementation with [triaxial] nuts_sampler", path,
+                             f"sampler.{key}")
+    if s.get("method") == "smc":
+        if kind != "psd":
+            raise SceneError(f"SMC runs PSD scenes; a '{kind}' scene is sampled with NUTS "
+                             "(its report reads NUTS diagnostics)", path, "sampler.method")
+        for key in ("tune", "target_accept", "nuts_sampler"):
+            if key in s:
+                raise SceneError("a NUTS setting; SMC tunes its tempering stages itself: "
+                                 "drop it, or set method = \"nuts\"", path, f"sampler.{key}")
+    _jax_sampler_installed(s.get("nuts_sampler", "pymc"), path, "sampler.nuts_sampler")
+
+
+def _jax_sampler_installed(name: str, path: Path, key: str) -> None:
+    """A JAX NUTS must be installed (checked without importing it) and work with PyMC."""
+    if name == "pymc":
+        return
+    if importlib.util.find_spec(name) is None:
+        raise SceneError(f"{name} is not installed; install the JAX samplers with "
+                         "pip install -e \".[constitutive]\", or use nuts_sampler = \"pymc\"",
+                         path, key)
+    if name == "blackjax" and _version(importlib.metadata.version("blackjax")) >= (1, 6):
+        raise SceneError("pm.sample(nuts_sampler=\"blackjax\") fails during tuning with "
+                         "blackjax >= 1.6 (PyMC issue 8367: a stale progress_bar argument); "
+                         "use nuts_sampler = \"numpyro\", or pip install \"blackjax<1.6\"",
+                         path, key)
+
+
+def _version(text: str) -> tuple[int, ...]:
+    return tuple(int(part) for part in re.findall(r"\d+", text)[:2])
 
 
 def _law_spec(raw: dict, path: Path, target: str) -> LawSpec:
     key = f"evolution.{target}"
     for k, v in raw.items():
         if k not in _LAW_KEYS:
-            raise SceneError(f"unknown key; a law table takes {sorted(_LAW_KEYS)}", path,
-                             f"{key}.{k}")
+            raise _unknown_key(k, _LAW_KEYS, path, f"{key}.{k}", "a law table")
         if not isinstance(v, _LAW_KEYS[k]):
             raise SceneError(f"must be {_LAW_KEYS[k].__name__}, got {v!r}", path, f"{key}.{k}")
     if "law" not in raw:
         raise SceneError(f"name the law, e.g. law = \"exponential\"; laws: {sorted(LAWS)}",
                          path, f"{key}.law")
     try:
-        get_law(raw["law"], target)
+        law = get_law(raw["law"], target)
     except (KeyError, ValueError) as exc:
-        raise SceneError(str(exc).strip("'\""), path, f"{key}.law") from None
-    for name, value in raw.get("fixed", {}).items():
-        if not isinstance(value, (int, float)) or isinstance(value, bool):
-            raise SceneError(f"a fixed law parameter is a number, got {value!r}", path,
-                             f"{key}.fixed.{name}")
+        raise SceneError(str(exc).strip("'\"") + _did_you_mean(raw["law"], LAWS), path,
+                         f"{key}.law") from None
+    _law_parameters(raw, law, path, key)
     return LawSpec(law=raw["law"], priors=raw.get("priors", {}),
                    fixed={k: float(v) for k, v in raw.get("fixed", {}).items()},
                    per_group=raw.get("per_group", False),
                    lambda_initial_from_rd=raw.get("lambda_initial_from_rd", False))
+
+
+def _law_parameters(raw: dict, law, path: Path, key: str) -> None:
+    """Fixed values and priors of a law table name the law's parameters.
+
+    The free parameters are those with a default prior
+    (:func:`bayesgran.inference.evolution.default_law_priors`; their names do not
+    depend on the loads, their values do); fixed ones may be any parameter of the law.
+    """
+    free = list(default_law_priors(law.name, _ONE_LOAD))
+    fixed = raw.get("fixed", {})
+    for name, value in fixed.items():
+        if name not in set(law.params) | set(free):
+            raise SceneError(f"law '{law.name}' has no parameter '{name}'"
+                             f"{_did_you_mean(name, law.params)}; parameters: "
+                             f"{list(law.params)}", path, f"{key}.fixed.{name}")
+        if not _number(value):
+            raise SceneError(f"a fixed law parameter is a number, got {value!r}", path,
+                             f"{key}.fixed.{name}")
+    held = {name: f"{key}.fixed" for name in fixed}
+    if raw.get("lambda_initial_from_rd", False):
+        if "lambda_initial" not in law.params:
+            raise SceneError(f"law '{law.name}' has no lambda_initial to take from RD", path,
+                             f"{key}.lambda_initial_from_rd")
+        held["lambda_initial"] = f"{key}.lambda_initial_from_rd"
+    priors = raw.get("priors", {})
+    _check_prior_names(priors, [p for p in free if p not in held], path, f"{key}.priors",
+                       f"law '{law.name}'", held)
+    for name, prior in priors.items():
+        _check_prior(prior, path, f"{key}.priors.{name}")
 
 
 def _evolution(raw: dict, path: Path, psd: str) -> EvolutionSpec | None:
@@ -292,6 +483,10 @@ def _kind_spec(kind: str, raw: dict, path: Path):
     if kind == "weibull":
         from .inference.strength import StrengthSpec
         infer = _str_list(section.get("infer", []), path, "strength.infer", {"k_c", "xi"})
+        _check_prior_names(raw.get("priors", {}), ["m", "sigma0", *infer], path, "priors",
+                           "the Weibull strength model",
+                           {n: "[strength]; list it in [strength] infer to infer it"
+                            for n in ("k_c", "xi") if n not in infer})
         return StrengthSpec(d0_mm=_positive(section.get("d0_mm"), path, "strength.d0_mm"),
                             priors=raw.get("priors", {}), infer=infer,
                             k_c=float(section.get("k_c", 0.25)),
@@ -304,7 +499,7 @@ def _kind_spec(kind: str, raw: dict, path: Path):
         return {"concentration": conc}
     if kind == "triaxial":
         return _triaxial_spec(section, raw, path)
-    from .inference.markov import MarkovSpec
+    from .inference.markov import MarkovSpec, default_markov_priors
     for key in ("d_min_mm", "d_max_mm", "d0_mm", "e0"):
         if key not in section:
             raise SceneError("a markov scene gives the initial grading d_min_mm, d_max_mm, "
@@ -313,11 +508,17 @@ def _kind_spec(kind: str, raw: dict, path: Path):
         _positive(section[key], path, f"markov.{key}")
     if not section["d_min_mm"] < section["d_max_mm"]:
         raise SceneError("d_min_mm must be below d_max_mm", path, "markov.d_min_mm")
+    infer_k_c = section.get("infer_k_c", False)
+    _check_prior_names(raw.get("priors", {}), [n for n in default_markov_priors(_ONE_LOAD)
+                                               if infer_k_c or n != "k_c"],
+                       path, "priors", "the Markov-chain model",
+                       None if infer_k_c else {"k_c": "[markov] k_c; set infer_k_c = true "
+                                                      "to infer it"})
     return MarkovSpec(d_min=float(section["d_min_mm"]), d_max=float(section["d_max_mm"]),
                       d0=float(section["d0_mm"]), e0=float(section["e0"]),
                       xi=float(_positive(section.get("xi", 1.0), path, "markov.xi")),
                       k_c=float(section.get("k_c", 0.0015)),
-                      infer_k_c=section.get("infer_k_c", False),
+                      infer_k_c=infer_k_c,
                       stress_column=section.get("stress_column", "stress_kPa"),
                       priors=raw.get("priors", {}))
 
@@ -330,17 +531,18 @@ def _triaxial_spec(section: dict, raw: dict, path: Path) -> dict:
     fixed = section.get("fixed", {})
     for name, value in fixed.items():
         if name not in PARAM_NAMES:
-            raise SceneError(f"unknown parameter; the model has {list(PARAM_NAMES)}", path,
-                             f"triaxial.fixed.{name}")
+            raise SceneError(f"unknown parameter{_did_you_mean(name, PARAM_NAMES)}; the model "
+                             f"has {list(PARAM_NAMES)}", path, f"triaxial.fixed.{name}")
         if not isinstance(value, (int, float)) or isinstance(value, bool):
             raise SceneError(f"a fixed parameter is a number, got {value!r}", path,
                              f"triaxial.fixed.{name}")
     for key in ("rtol", "atol", "max_steps", "predictive_draws"):
         _positive(section.get(key), path, f"triaxial.{key}")
     sampler = section.get("nuts_sampler", "pymc")
-    if sampler not in ("pymc", "numpyro", "blackjax"):
+    if sampler not in NUTS_SAMPLERS:
         raise SceneError(f"must be 'pymc', 'numpyro' or 'blackjax', got {sampler!r}", path,
                          "triaxial.nuts_sampler")
+    _jax_sampler_installed(sampler, path, "triaxial.nuts_sampler")
     if ("truth_path" in section) != ("truth_material" in section):
         raise SceneError("give both truth_path and truth_material (or neither)", path,
                          "triaxial.truth_path")
@@ -360,8 +562,125 @@ def _triaxial_spec(section: dict, raw: dict, path: Path) -> dict:
     return spec
 
 
+def _psd_spec(raw: dict, path: Path) -> CalibrationSpec:
+    """The [model], [likelihood] and [priors] of a PSD scene (defaults for other kinds)."""
+    model = raw.get("model", {})
+    psd = model.get("psd", "tong")
+    if psd not in MODELS:
+        raise SceneError(f"unknown PSD model '{psd}'{_did_you_mean(psd, MODELS)}; choose from "
+                         f"{sorted(MODELS)}", path, "model.psd")
+    lik = raw.get("likelihood", {})
+    kind = lik.get("kind", "dirichlet_multinomial")
+    if kind not in LIKELIHOODS:
+        raise SceneError(f"unknown likelihood '{kind}'{_did_you_mean(kind, LIKELIHOODS)}; "
+                         f"choose from {list(LIKELIHOODS)}", path, "likelihood.kind")
+    resolution = lik.get("resolution", 1e-3)
+    if not 0 < resolution <= 0.05:
+        raise SceneError(f"must be in (0, 0.05] (fraction of mass), got {resolution}",
+                         path, "likelihood.resolution")
+    noise = tuple(NOISE_PARAMETERS.values())
+    params = set(MODELS[psd].params) | set(noise)
+    shared = _str_list(model.get("shared", []), path, "model.shared", params)
+    return CalibrationSpec(
+        model=psd, likelihood=kind, priors=raw.get("priors", {}),
+        shared=tuple(shared) + (() if lik.get("noise_per_sample", False) else noise),
+        dmax_mm=_positive(model.get("dmax_mm"), path, "model.dmax_mm"),
+        resolution=float(resolution),
+        fredlund_dm_mm=_positive(model.get("fredlund_dm_mm", 0.001), path,
+                                 "model.fredlund_dm_mm"))
+
+
+def _psd_prior_names(spec: CalibrationSpec, evolution: EvolutionSpec | None,
+                     path: Path) -> None:
+    """[priors] of a PSD scene: parameters of the model and likelihood, each with a prior.
+
+    A PSD parameter that follows an evolution law has no prior of its own (its law
+    parameters take theirs in ``[evolution.<parameter>.priors]``).
+    """
+    laws = {t: f"[evolution.{t}] law; its law parameters take priors in "
+               f"[evolution.{t}.priors]" for t in (evolution.laws if evolution else ())}
+    free = [p for p in MODELS[spec.model].params if p not in laws]
+    free.append(NOISE_PARAMETERS[spec.likelihood])
+    what = f"model '{spec.model}' with the {spec.likelihood} likelihood"
+    _check_prior_names(spec.priors, free, path, "priors", what, laws)
+    _check_defaults(free, default_priors(spec.model, 1.0), spec.priors, path, "priors", what)
+
+
+def _compare(raw: dict, path: Path, spec: CalibrationSpec, evolution) -> tuple[str, ...]:
+    compare = _str_list(raw.get("compare", {}).get("models", []), path, "compare.models",
+                        set(MODELS))
+    if compare and spec.likelihood != "dirichlet_multinomial":
+        raise SceneError("model comparison needs the dirichlet_multinomial likelihood",
+                         path, "compare.models")
+    if evolution is not None and compare:
+        raise SceneError("a scene either compares PSD models or calibrates an evolution law",
+                         path, "compare.models")
+    if len(set(compare)) == 1:
+        raise SceneError("list at least two different models to compare", path,
+                         "compare.models")
+    return compare
+
+
+def _samples(data: dict, path: Path) -> tuple[str, ...] | None:
+    samples = data.get("samples")
+    if samples is None:
+        return None
+    samples = _str_list(samples, path, "data.samples")
+    if not samples or len(set(samples)) != len(samples):
+        raise SceneError(f"must list distinct sample names, got {list(samples)}; omit "
+                         "it to use every curve in the file", path, "data.samples")
+    return samples
+
+
+def _column_unit(column: str, want: str, path: Path, key: str) -> None:
+    """A metadata column named with a unit must be in the unit its reader takes."""
+    unit = _name_unit(column)
+    if unit is not None and unit != want:
+        raise SceneError(f"unit mismatch: this column is read in {want}, '{column}' is in "
+                         f"{unit}; convert the column to {want} (and name it so)", path, key)
+
+
+def _check_units(raw: dict, path: Path) -> None:
+    """Unit agreement of the columns a scene names with what reads them."""
+    evo = raw.get("evolution", {})
+    have, want = _name_unit(evo.get("covariate", "")), evo.get("units")
+    if have is not None and want in _UNITS:
+        if _UNITS[have][0] != _UNITS[want][0]:
+            raise SceneError(f"unit mismatch: the covariate '{evo['covariate']}' is a "
+                             f"{_UNITS[have][0]} in {have}, units '{want}' a "
+                             f"{_UNITS[want][0]}", path, "evolution.units")
+        factor = _UNITS[have][1] / _UNITS[want][1]
+        scale = evo.get("scale", 1.0)
+        if not math.isclose(scale, factor, rel_tol=1e-9):
+            raise SceneError(f"unit mismatch: the covariate '{evo['covariate']}' is in {have} "
+                             f"and the law in {want} (evolution.units), so scale = {factor:g}; "
+                             f"got {scale:g}", path, "evolution.scale")
+    column = raw.get("indices", {}).get("initial_range_column")
+    if column is not None:
+        _column_unit(column, "mm", path, "indices.initial_range_column")
+    column = raw.get("markov", {}).get("stress_column")
+    if column is not None:
+        _column_unit(column, "kPa", path, "markov.stress_column")
+
+
+def _check_files(scene: Scene) -> None:
+    """Every file the scene names exists (paths relative to the scene file's folder)."""
+    truth = scene.kind_spec.get("truth_path") if isinstance(scene.kind_spec, dict) else None
+    for key, file in (("data.path", scene.data_path), ("data.mixtures", scene.mixtures_path),
+                      ("data.isotropic", scene.isotropic_path),
+                      ("triaxial.truth_path", truth)):
+        if file is not None and not file.is_file():
+            what = "is a folder, not a file" if file.is_dir() else "not found"
+            raise SceneError(f"data file {file} {what} (paths are relative to the scene "
+                             "file's folder)", scene.path, key)
+
+
 def load_scene(path) -> Scene:
-    """Read and validate a scene file; raises :class:`SceneError` naming the key."""
+    """Read and validate a scene file; raises :class:`SceneError` naming the key.
+
+    Nothing is imported beyond the scene's own kind (JAX only for a triaxial scene) and
+    no model is built: the checks are on the file and on the files it names.
+    """
     path = Path(path)
     if not path.is_file():
         raise SceneError("scene file not found", path)
@@ -373,65 +692,28 @@ def load_scene(path) -> Scene:
     if "path" not in raw.get("data", {}):
         raise SceneError("a scene needs its data file: [data] path = \"...\"", path, "data.path")
     scene_kind = _kind(raw, path)
-    model = raw.get("model", {})
-    psd = model.get("psd", "tong")
-    if psd not in MODELS:
-        raise SceneError(f"unknown PSD model '{psd}'; choose from {sorted(MODELS)}",
-                         path, "model.psd")
-    lik = raw.get("likelihood", {})
-    kind = lik.get("kind", "dirichlet_multinomial")
-    if kind not in LIKELIHOODS:
-        raise SceneError(f"unknown likelihood '{kind}'; choose from {list(LIKELIHOODS)}",
-                         path, "likelihood.kind")
-    resolution = lik.get("resolution", 1e-3)
-    if not 0 < resolution <= 0.05:
-        raise SceneError(f"must be in (0, 0.05] (fraction of mass), got {resolution}",
-                         path, "likelihood.resolution")
-    noise = ("concentration", "sigma_passing")
-    params = set(MODELS[psd].params) | set(noise)
-    shared = _str_list(model.get("shared", []), path, "model.shared", params)
-    priors = raw.get("priors", {})
-    for name, prior in priors.items():
-        if not isinstance(prior, dict):
-            raise SceneError("a prior is a table, e.g. { dist = \"LogNormal\", mu = 0, sigma = 1 }",
-                             path, f"priors.{name}")
-    spec = CalibrationSpec(
-        model=psd, likelihood=kind, priors=priors,
-        shared=tuple(shared) + (() if lik.get("noise_per_sample", False) else noise),
-        dmax_mm=_positive(model.get("dmax_mm"), path, "model.dmax_mm"),
-        resolution=float(resolution),
-        fredlund_dm_mm=_positive(model.get("fredlund_dm_mm", 0.001), path,
-                                 "model.fredlund_dm_mm"))
-    compare = _str_list(raw.get("compare", {}).get("models", []), path, "compare.models",
-                        set(MODELS))
-    if compare and kind != "dirichlet_multinomial":
-        raise SceneError("model comparison needs the dirichlet_multinomial likelihood",
-                         path, "compare.models")
-    evolution = _evolution(raw, path, psd)
-    if evolution is not None and compare:
-        raise SceneError("a scene either compares PSD models or calibrates an evolution law",
-                         path, "compare.models")
-    if len(set(compare)) == 1:
-        raise SceneError("list at least two different models to compare", path,
-                         "compare.models")
+    for name, prior in raw.get("priors", {}).items():
+        _check_prior(prior, path, f"priors.{name}")
+    spec = _psd_spec(raw, path)
+    evolution = _evolution(raw, path, spec.model)
+    if scene_kind == "psd":
+        _psd_prior_names(spec, evolution, path)
+    compare = _compare(raw, path, spec, evolution)
+    _check_units(raw, path)
     name = raw.get("scene", {}).get("name", path.stem)
     data = raw["data"]
-    samples = data.get("samples")
-    if samples is not None:
-        samples = _str_list(samples, path, "data.samples")
-        if not samples or len(set(samples)) != len(samples):
-            raise SceneError(f"must list distinct sample names, got {list(samples)}; omit "
-                             "it to use every curve in the file", path, "data.samples")
-    return Scene(
+    scene = Scene(
         path=path, name=name, description=raw.get("scene", {}).get("description", ""),
         data_path=(path.parent / data["path"]).resolve(),
-        samples=samples,
-        spec=spec, sampler=_sampler(raw, path), compare=compare,
+        samples=_samples(data, path),
+        spec=spec, sampler=_sampler(raw, path, scene_kind), compare=compare,
         output_dir=Path(raw.get("output", {}).get("dir", Path("reports") / name)),
-        evolution=evolution, indices=_indices(raw, path, psd), kind=scene_kind,
+        evolution=evolution, indices=_indices(raw, path, spec.model), kind=scene_kind,
         kind_spec=None if scene_kind == "psd" else _kind_spec(scene_kind, raw, path),
         mixtures_path=(path.parent / data["mixtures"]).resolve() if "mixtures" in data else None,
         replicates=None if "replicates" not in data else _str_list(
             data["replicates"], path, "data.replicates"),
         isotropic_path=(path.parent / data["isotropic"]).resolve() if "isotropic" in data
         else None)
+    _check_files(scene)
+    return scene

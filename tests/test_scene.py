@@ -23,8 +23,11 @@ DATA = '[data]\npath = "data.csv"\n'
 
 
 def write_scene(tmp_path: Path, body: str, data: bool = True, name: str = "scene.toml") -> Path:
+    """A scene file in ``tmp_path`` (with ``[data] path = "data.csv"``, a file that exists:
+    load_scene checks the files a scene names, not their content)."""
     path = tmp_path / name
     path.write_text((DATA if data else "") + body, encoding="utf-8")
+    (tmp_path / "data.csv").touch()
     return path
 
 
@@ -82,6 +85,8 @@ def test_priors_are_passed_through(tmp_path):
 def test_data_path_relative_to_scene_file_not_cwd(tmp_path, monkeypatch):
     (tmp_path / "scenes").mkdir()
     (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "x.csv").touch()
     path = tmp_path / "scenes" / "s.toml"
     path.write_text('[data]\npath = "../data/x.csv"\n[output]\ndir = "out/s"\n',
                     encoding="utf-8")
@@ -236,11 +241,15 @@ def test_build_model_rejects_bad_prior(curves, priors, key, fragment):
     assert fragment in message
 
 
-def test_prior_from_scene_file_checked_by_build_model(tmp_path, curves):
+def test_prior_names_checked_by_the_scene_and_by_build_model(tmp_path, curves):
     path = write_scene(tmp_path, '[priors]\nm = { dist = "LogNormal", mu = 0, sigma = 1 }\n')
-    scene = load_scene(path)  # priors are free-form in the scene; the model checks the names
+    with pytest.raises(SceneError, match="no parameter 'm'") as info:
+        load_scene(path)
+    assert info.value.key == "priors.m"
+    # the library call refuses it too (scripts build specs without a scene file)
+    spec = CalibrationSpec(priors={"m": {"dist": "LogNormal", "mu": 0, "sigma": 1}})
     with pytest.raises(SceneError, match="no parameter 'm'"):
-        build_model(curves, scene.spec, str(scene.path))
+        build_model(curves, spec, str(path))
 
 
 def test_lognormal_sigma_is_its_own_parameter(curves):
