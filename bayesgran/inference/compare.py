@@ -8,6 +8,14 @@ the rest of the data. The Pareto-k diagnostic of each fit is reported; a model
 with many k > 0.7 terms has an unreliable estimate (ArviZ's ``warning`` column).
 Models are comparable only with the same likelihood and data, which this module
 enforces by building every fit from one :class:`CalibrationSpec`.
+
+Where the fits were sampled by sequential Monte Carlo (``[sampler] method = "smc"``)
+the same table has the log evidence of each model (its log marginal likelihood, mean
+and sd over the SMC chains) and the log Bayes factor against the model with the
+largest evidence (0 for that one, negative for the others). The two answer different
+questions: PSIS-LOO how well a model predicts held-out sieves, the evidence how
+probable the data are under the model averaged over its prior (so it also judges
+the priors).
 """
 
 from __future__ import annotations
@@ -22,18 +30,54 @@ import xarray as xr
 from .._arviz import az
 from .calibrate import CalibrationSpec, SamplerSettings, calibrate
 
-__all__ = ["compare_models", "comparison_dataset"]
+__all__ = ["compare_models", "comparison_dataset", "with_evidence"]
+
+_LOO_COLUMNS = ("rank", "elpd_loo", "p_loo", "elpd_diff", "weight", "se", "dse", "warning")
+_EXTRA_COLUMNS = ("pareto_k_max", "log_evidence", "log_evidence_sd", "log_bayes_factor")
+_EVIDENCE = ("log_evidence: log marginal likelihood by SMC, mean over chains "
+             "(log_evidence_sd: sd between chains); log_bayes_factor: log_evidence minus "
+             "the largest one (nan where a model was not sampled by SMC)")
 
 
 def comparison_dataset(table) -> xr.Dataset:
-    """The ``az.compare`` table as a Dataset on dim ``psd_model`` (for NetCDF storage)."""
+    """The comparison table as a Dataset on dim ``psd_model`` (for NetCDF storage).
+
+    Keeps the ``az.compare`` columns and, when present, ``pareto_k_max`` and the
+    evidence columns of :func:`with_evidence` (all on the natural-log scale).
+    """
+    columns = _LOO_COLUMNS + tuple(c for c in _EXTRA_COLUMNS if c in table)
     data = {col: ("psd_model", np.asarray(table[col]).astype(float if col != "warning" else int))
-            for col in ("rank", "elpd_loo", "p_loo", "elpd_diff", "weight", "se", "dse",
-                        "warning")}
+            for col in columns}
     ds = xr.Dataset(data, coords={"psd_model": list(table.index)})
     ds.attrs.update({"ic": "loo", "scale": str(table["scale"].iloc[0]),
                      "pointwise": "leave-one-sieve-out (sieving-order factorisation)"})
+    if "log_evidence" in table:
+        ds.attrs["evidence"] = _EVIDENCE
     return ds
+
+
+def with_evidence(table, fits):
+    """``table`` with the log evidence of every fit that SMC sampled (else unchanged).
+
+    Columns ``log_evidence`` (mean over chains of ``sample_stats.log_marginal_likelihood``),
+    ``log_evidence_sd`` (sd between chains, nan with one chain) and ``log_bayes_factor``
+    (``log_evidence`` minus its largest value); nan for a fit without SMC.
+    """
+    lml = {name: fits[name].sample_stats["log_marginal_likelihood"].values
+           for name in table.index if "log_marginal_likelihood" in fits[name].sample_stats}
+    if not lml:
+        return table
+    table = table.copy()
+    table["log_evidence"] = [lml[n].mean() if n in lml else np.nan for n in table.index]
+    table["log_evidence_sd"] = [lml[n].std(ddof=1) if n in lml and lml[n].size > 1
+                                else np.nan for n in table.index]
+    table["log_bayes_factor"] = table["log_evidence"] - table["log_evidence"].max()
+    return table
+
+
+def _loo(fit):
+    """PSIS-LOO of one fit, pointwise (for the stacking weights and the Pareto k)."""
+    return az.loo(fit, pointwise=True, var_name="retained")
 
 
 def compare_models(curves, models: Sequence[str], spec: CalibrationSpec = CalibrationSpec(),
@@ -43,7 +87,9 @@ def compare_models(curves, models: Sequence[str], spec: CalibrationSpec = Calibr
     Returns
     -------
     table : pandas.DataFrame
-        ``az.compare`` output (rank 0 = best expected log predictive density).
+        ``az.compare`` output (rank 0 = best expected log predictive density), with the
+        largest Pareto k of each fit (``pareto_k_max``) and, when ``sampler`` runs SMC,
+        the log evidence (:func:`with_evidence`).
     fits : dict of str to InferenceData
         The posterior of every model.
     """
@@ -60,5 +106,7 @@ def compare_models(curves, models: Sequence[str], spec: CalibrationSpec = Calibr
     with warnings.catch_warnings():
         # high Pareto k is reported in the table's warning column, not as a warning
         warnings.simplefilter("ignore", UserWarning)
-        table = az.compare(fits, ic="loo", var_name="retained")
-    return table, fits
+        loos = {name: _loo(fit) for name, fit in fits.items()}
+        table = az.compare(loos, ic="loo")
+    table["pareto_k_max"] = [float(loos[name].pareto_k.max()) for name in table.index]
+    return with_evidence(table, fits), fits
