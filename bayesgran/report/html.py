@@ -175,7 +175,15 @@ def _comparison_section(idata, figs: _Figures, sections: Sections) -> str:
     html = (sections.h2("comparison", "Model comparison") + "<p>PSIS-LOO comparison of PSD "
             "models on the same data (rank 0 predicts held-out sieves best). A difference "
             "elpd_diff smaller than about twice its standard error dse is not decisive; "
-            "weight is the stacking weight.</p>" + _table(header, rows))
+            "weight is the stacking weight; pareto_k_max is the largest Pareto k of the "
+            "fit (above 0.7 its LOO estimate is unreliable).</p>" + _table(header, rows))
+    if "log_evidence" in table:
+        html += ("<p>log_evidence is each model's log marginal likelihood from sequential "
+                 "Monte Carlo (mean over chains, log_evidence_sd the sd between them) and "
+                 "log_bayes_factor its difference to the model with the largest evidence: "
+                 "-2.3 means 10 times less probable data. It averages the fit over the prior, "
+                 "so it also judges the priors; a difference within a few log_evidence_sd "
+                 "is not decisive.</p>")
     attrs = idata["model_comparison"].attrs
     if attrs:
         html += "<p>" + "; ".join(f"{escape(k)}: {_meta(v)}" for k, v in attrs.items()) + "</p>"
