@@ -60,6 +60,9 @@ def run(sampler_name: str, draws: int, tune: int, chains: int) -> dict:
             "ess_tail_min": float(summary["ess_tail"].min()),
             "ess_bulk_min_per_s": float(summary["ess_bulk"].min()) / wall,
             "divergences": int(idata.sample_stats["diverging"].sum()),
+            "sampling_s": float(attrs.get("sampling_time", float("nan"))),
+            "leapfrog_steps_mean": float(idata.sample_stats["n_steps"].mean()),
+            "map_logps": [float(v) for v in attrs["map_logps"]],
             "covered_90": covered, "n_covered": int(sum(covered.values())),
             "posterior_mean": {n: float(post[n].mean()) for n in names}}
 

@@ -169,6 +169,31 @@ def test_short_nuts_run_counts_simulations_per_draw():
     assert abs(float(post.G0.mean()) - 400.0) < 4 * float(post.G0.std()) + 10
 
 
+@pytest.mark.slow
+def test_numpyro_samples_from_the_laplace_start():
+    """numpyro runs the same model, starts from the Laplace covariance and counts."""
+    from bayesgran.inference.calibrate import SamplerSettings
+
+    prog = _small_programme(names=("D1200",), iso=False)
+    model = tx.build_triaxial_model(prog, _spec(free=("G0", "H0")))
+    sampler = SamplerSettings(draws=40, tune=40, chains=2, cores=1, progressbar=False,
+                              random_seed=5)
+    idata = tx.sample_triaxial(model, sampler, "numpyro")
+    ss = idata.sample_stats
+    assert ss.attrs["nuts_sampler"] == "numpyro"
+    # counted by the debug callback: the start, then every leapfrog step of 2 x 80 draws
+    assert ss.attrs["simulations_total"] >= ss.attrs["map_evaluations"] + 160
+    assert ss.attrs["simulation_failures_total"] == 0
+    # with the identity as the starting mass matrix the first draws ran at tree depth 10
+    assert float(ss.n_steps.mean()) < 32
+    assert set(idata.log_likelihood.data_vars) >= {"q_obs", "eps_v_obs"}
+    post = idata.posterior
+    assert post.sizes["chain"] == 2 and post.sizes["draw"] == 40
+    for name in ("G0", "H0"):
+        truth = getattr(CHANGHE_ROCKFILL, name)
+        assert abs(float(post[name].mean()) - truth) < 4 * float(post[name].std()) + 0.02 * truth
+
+
 def test_read_truth(tmp_path):
     truth = tx.read_truth(DATA / "triaxial_truth.csv", "cambria_sand")
     assert truth["N"] == 96800.0 and truth["sd_rel_q"] == 0.02

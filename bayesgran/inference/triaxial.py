@@ -63,7 +63,7 @@ from ..constitutive import model as cm
 from ..constitutive.adaptive import simulate_programme_adaptive
 from ..errors import DataError, SceneError, SimulationError
 from .priors import CONSTITUTIVE_PRIORS, make_prior
-from .triaxial_spec import NOISE, TriaxialSpec
+from .triaxial_spec import NOISE, NUTS_SAMPLERS, TriaxialSpec
 
 __all__ = ["NOISE", "NUTS_SAMPLERS", "CountingNUTS", "Programme", "ProgrammeOp", "TriaxialSpec",
            "build_triaxial_model", "calibrate_triaxial", "failure_counts", "identification",
@@ -266,7 +266,7 @@ class ProgrammeOp(Op):
         return (ProgrammeOp, (self.prog, self.spec, self.key))
 
 
-try:  # the JAX samplers (numpyro, blackjax) translate the graph to JAX
+try:  # numpyro (through pm.sample) translates the graph to JAX
     from pytensor.link.jax.dispatch import jax_funcify
 
     @jax_funcify.register(ProgrammeOp)
@@ -390,9 +390,6 @@ class CountingNUTS(pm.NUTS):
         return q, stats
 
 
-NUTS_SAMPLERS = ("pymc", "numpyro", "blackjax")
-"""``nuts_sampler`` choices: PyMC's NUTS (default; failures counted per draw) or a
-JAX NUTS run through ``pm.sample(nuts_sampler=...)`` (the graph translated to JAX)."""
 
 
 def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: int = 4,
@@ -514,7 +511,8 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
     parameters of this model are strongly correlated (e.g. N and lam, H0 and G0), and
     a diagonal mass matrix needs trajectories of 256 leapfrog steps or more (measured
     on the rockfill programme), against ~2^3-2^4 with the dense one. PyMC: the dense
-    matrix keeps adapting during tuning; numpyro/blackjax: their own dense adaptation.
+    matrix keeps adapting during tuning; numpyro: its own dense adaptation, started
+    from the same Laplace covariance.
     Returns InferenceData with the pointwise log-likelihood and the simulation
     counts: per kept draw in ``sample_stats`` (``"pymc"`` only) and, for every
     sampler, ``simulations_total`` / ``simulation_failures_total`` in
@@ -525,8 +523,11 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
     from pymc.step_methods.hmc.quadpotential import QuadPotentialFullAdapt
 
     if nuts_sampler not in NUTS_SAMPLERS:
-        raise SceneError(f"nuts_sampler must be one of {NUTS_SAMPLERS}, got {nuts_sampler!r}",
-                         key="sampler.nuts_sampler")
+        hint = (" (blackjax: PyMC 5.28 cannot pass it the Laplace mass matrix, see "
+                "bayesgran.inference.triaxial_spec.NUTS_SAMPLERS)"
+                if nuts_sampler == "blackjax" else "")
+        raise SceneError(f"nuts_sampler must be one of {NUTS_SAMPLERS}, got "
+                         f"{nuts_sampler!r}{hint}", key="triaxial.nuts_sampler")
     common = {"draws": sampler.draws, "tune": sampler.tune, "chains": sampler.chains,
               "random_seed": sampler.random_seed, "progressbar": sampler.progressbar,
               "idata_kwargs": {"log_likelihood": True}}
@@ -547,10 +548,8 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
                             for k in ("simulations", "simulation_failures")}
             idata = _drop_warmup(idata)
         else:
-            kwargs = {"nuts_kwargs": {"dense_mass": True}} if nuts_sampler == "numpyro" else {}
-            if nuts_sampler == "numpyro":
-                kwargs["chain_method"] = "sequential"
-            idata = pm.sample(nuts_sampler=nuts_sampler, nuts_sampler_kwargs=kwargs,
+            idata = pm.sample(nuts_sampler=nuts_sampler,
+                              nuts_sampler_kwargs=_numpyro_kwargs(cov),
                               target_accept=sampler.target_accept, initvals=starts,
                               **common)
     after = failure_counts()
@@ -566,6 +565,18 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
         simulations_total=counted["simulations"],
         simulation_failures_total=counted["simulation_failures"])
     return idata
+
+
+def _numpyro_kwargs(cov):
+    """numpyro settings: a dense mass matrix that starts at the Laplace ``cov``.
+
+    Starting from the identity instead, numpyro's first tuning draws ran at the
+    maximum tree depth (1023 leapfrog steps of ~15-25 ms each on the rockfill
+    programme). The chains run one after the other (one compilation, no extra
+    devices).
+    """
+    return {"chain_method": "sequential",
+            "nuts_kwargs": {"dense_mass": True, "inverse_mass_matrix": jnp.asarray(cov)}}
 
 
 def _drop_warmup(idata):

@@ -11,7 +11,15 @@ from collections.abc import Mapping
 from ..constitutive import model as cm
 from ..errors import SceneError
 
-__all__ = ["NOISE", "TriaxialSpec"]
+__all__ = ["NOISE", "NUTS_SAMPLERS", "TriaxialSpec"]
+
+NUTS_SAMPLERS = ("pymc", "numpyro")
+"""``[triaxial] nuts_sampler`` choices: PyMC's NUTS (default; failures counted per draw)
+or numpyro's, run through ``pm.sample(nuts_sampler="numpyro")``. blackjax is not
+offered: PyMC 5.28 cannot drive blackjax >= 1.6 (PyMC issue #8367: it passes
+``progress_bar`` on to the NUTS kernel, a TypeError), and blackjax < 1.6 cannot start
+its adaptation from the Laplace covariance, without which this model's first draws run
+at the maximum tree depth."""
 
 NOISE = {"q": "sigma_q", "eps_v": "sigma_eps_v", "u": "sigma_u", "e": "sigma_e"}
 """Channel -> noise parameter (see the module docstring)."""
