@@ -8,8 +8,8 @@ from pathlib import Path
 
 from ..errors import BayesgranError
 
-__all__ = ["ResultExistsError", "atomic_write", "atomic_write_text", "read_netcdf",
-           "write_netcdf"]
+__all__ = ["ResultExistsError", "atomic_write", "atomic_write_bytes", "atomic_write_text",
+           "read_netcdf", "write_netcdf"]
 
 
 class ResultExistsError(BayesgranError, FileExistsError):
@@ -51,6 +51,11 @@ def write_netcdf(idata, path, force: bool = False) -> Path:
 def atomic_write_text(text: str, path, force: bool = True) -> Path:
     """Write a text file atomically (reports are regenerated, so ``force`` defaults on)."""
     return atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"), force)
+
+
+def atomic_write_bytes(data: bytes, path, force: bool = True) -> Path:
+    """Write a binary file (a report figure) atomically; ``force`` defaults on."""
+    return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data), force)
 
 
 def read_netcdf(path):

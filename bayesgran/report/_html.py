@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..inference.store import atomic_write_bytes
 from .figures import png_bytes
 from .results import ESS_MIN, RHAT_MAX
 
@@ -93,7 +94,7 @@ class Figures:
 
     def embed(self, name: str, fig, caption: str) -> str:
         png = png_bytes(fig)
-        (self.directory / f"{name}.png").write_bytes(png)
+        atomic_write_bytes(png, self.directory / f"{name}.png")
         data = base64.b64encode(png).decode("ascii")
         return (f'<figure><img src="data:image/png;base64,{data}" alt="{escape(name)}">'
                 f"<figcaption>{caption}</figcaption></figure>")

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..inference.store import atomic_write_text
+from ..provenance import PREFIX
 from ._html import STAT_HEADER as _STAT_HEADER
 from ._html import Figures as _Figures
 from ._html import Sections
@@ -20,6 +21,7 @@ from ._html import stat_cells as _stat_cells
 from ._html import table as _table
 from .evolution import groups, has_evolution
 from .figures import compare_figure, pair_figure, ppc_figure, psd_figure, trace_figure
+from .provenance import provenance_section, status_banner
 from .results import (ESS_MIN, RHAT_MAX, classical_fit, comparison_table, coverage,
                       divergences, grading_names, noise_params, psd_params, sample_labels,
                       sieve_grading, summary_rows)
@@ -132,7 +134,8 @@ def _header(idata, rows, heading: str) -> str:
             ("posterior draws", f"{post.sizes['chain']} chains x {post.sizes['draw']} draws")]
     info += [(k, v) for k, v in cd.items() if k.startswith("spec_")
              and k not in ("spec_model", "spec_likelihood")]
-    info += [(k, v) for k, v in post.attrs.items() if not k.startswith("p_unstable[")]
+    info += [(k, v) for k, v in post.attrs.items()  # provenance: a section of its own
+             if not k.startswith(("p_unstable[", PREFIX))]
     meta = _table(["item", "value"], [[_cell(escape(k), "name"), _cell(_meta(v), "name")]
                                       for k, v in info], "meta")
     n_flag = sum(r.bad_rhat or r.bad_ess for r in rows)
@@ -258,9 +261,10 @@ def build_report(idata, out_dir, title: str | None = None) -> Path:
                      "Observed passing at each sieve against the 5-95 % interval of "
                      "replicated sieve analyses (posterior_predictive.passing)."))
     comparison = _comparison_section(idata, figs, sections)
-    body = [f"<h1>{escape(title)}</h1>", sections.contents(),
+    provenance = provenance_section(idata, sections.h2("provenance", "Provenance"))
+    body = [f"<h1>{escape(title)}</h1>", status_banner(idata), sections.contents(),
             _header(idata, rows + law_rows, run), psd, summary, evolution, indices,
-            stability, diagnostics, comparison]
+            stability, diagnostics, comparison, provenance]
     page = (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
             f"<title>{escape(title)}</title><style>{_CSS}</style></head><body>"
             + "\n".join(body) + "</body></html>")

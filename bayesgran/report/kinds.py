@@ -18,8 +18,9 @@ from matplotlib import colormaps
 from matplotlib.figure import Figure
 
 from .._arviz import az
-from ..inference.store import atomic_write_text
+from ..inference.store import atomic_write_bytes, atomic_write_text
 from .figures import _arviz_plotting
+from .provenance import provenance_section, status_banner
 
 __all__ = ["build_kind_report"]
 
@@ -31,9 +32,9 @@ _PARAMS = {"weibull": ["m", "sigma0", "k_c", "xi"],
 def _png(fig, out_dir: Path, name: str) -> str:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    (out_dir / "figures").mkdir(parents=True, exist_ok=True)
-    (out_dir / "figures" / f"{name}.png").write_bytes(buf.getvalue())
-    return f'<img alt="{name}" src="data:image/png;base64,{base64.b64encode(buf.getvalue()).decode()}">'
+    png = buf.getvalue()
+    atomic_write_bytes(png, out_dir / "figures" / f"{name}.png")
+    return f'<img alt="{name}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
 
 
 def _weibull_figures(idata, out_dir):
@@ -119,7 +120,7 @@ def build_kind_report(idata, out_dir, title: str | None = None) -> Path:
                       axes=trace_fig.subplots(len(names), 2, squeeze=False))
     figures.append(("Traces", _png(trace_fig, out_dir, "trace")))
     divergences = int(idata.sample_stats["diverging"].sum())
-    parts = [f"<h1>{html.escape(title or kind)}</h1>",
+    parts = [f"<h1>{html.escape(title or kind)}</h1>", status_banner(idata),
              f"<p>Scene kind: <b>{kind}</b>. Divergences: <b>{divergences}</b>"
              + (" (raise target_accept)" if divergences else "") + ". "
              + (f"<b>{len(flagged)} quantities have r_hat &gt; 1.01 or ess_bulk &lt; 400.</b>"
@@ -127,6 +128,7 @@ def build_kind_report(idata, out_dir, title: str | None = None) -> Path:
              "<h2>Parameters (90 % HDI)</h2>", summary.to_html(float_format="%.4g")]
     for heading, img in figures:
         parts += [f"<h2>{html.escape(heading)}</h2>", img]
+    parts.append(provenance_section(idata, "<h2>Provenance</h2>"))
     page = ("<!doctype html><html><head><meta charset='utf-8'><title>"
             f"{html.escape(title or kind)}</title><style>body{{font-family:sans-serif;"
             "max-width:1100px;margin:2em auto} table{border-collapse:collapse} "
