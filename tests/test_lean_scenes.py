@@ -1,0 +1,103 @@
+"""Lean scenes (issue 6): a scene imports only the blocks it names.
+
+Each command runs in a fresh interpreter (``bayesgran.cli.main`` called by a small
+driver), which then reports the heavy modules in ``sys.modules``: validating a PSD,
+Weibull, breakage-matrix or Markov scene loads none of JAX, its samplers, Dask or the
+constitutive code; a triaxial scene does load JAX (so the check can fail). A PSD run
+loads no JAX and no constitutive code either. It does load ``dask`` and ``dask.array``,
+not through bayesgran: xarray imports them whenever Dask is installed, as soon as it
+builds a variable from an array (``xarray.namedarray.pycompat.array_type``), so a run
+is checked for ``distributed`` (the scheduler package bayesgran's studies use) only.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ROOT / "models"
+JAX = ("jax", "jaxlib", "numpyro", "blackjax")
+DASK = ("dask", "distributed")
+CONSTITUTIVE = ("bayesgran.constitutive", "bayesgran.inference.triaxial")
+HEAVY = JAX + DASK + CONSTITUTIVE
+DRIVER = f"""
+import json, sys
+from bayesgran.cli import main
+code = main(sys.argv[1:])
+print(json.dumps({{"code": code, "loaded": [m for m in {HEAVY!r} if m in sys.modules]}}))
+"""
+TINY = f"""
+[data]
+path = "{ROOT / 'data' / 'bard1993_synthetic.csv'}"
+samples = ["VS=20MPa"]
+[sampler]
+draws = 30
+tune = 30
+chains = 1
+cores = 1
+random_seed = 6
+"""
+
+
+def _loaded(*argv: str, cwd: Path) -> list[str]:
+    """Run ``bayesgran <argv>`` in a new interpreter; the heavy modules it loaded."""
+    done = subprocess.run([sys.executable, "-c", DRIVER, *argv], cwd=cwd, capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    assert report["code"] == 0, done.stderr[-3000:]
+    return report["loaded"]
+
+
+@pytest.fixture(scope="module")
+def psd_run(tmp_path_factory):
+    """A full PSD-only run (sampling, results file, report) and what it loaded."""
+    folder = tmp_path_factory.mktemp("lean")
+    (folder / "tiny.toml").write_text(TINY, encoding="utf-8")
+    loaded = _loaded("run", "tiny.toml", "--out", "out", "--quiet", cwd=folder)
+    assert (folder / "out" / "posterior.nc").is_file()
+    assert (folder / "out" / "report.html").is_file()
+    return loaded
+
+
+@pytest.mark.slow
+def test_psd_run_loads_no_jax_and_no_constitutive_code(psd_run):
+    assert [m for m in psd_run if m in JAX + CONSTITUTIVE] == []
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="xarray's Dataset.to_netcdf asks Dask for its "
+                   "scheduler (backends.locks.get_dask_scheduler), which imports "
+                   "dask.distributed whenever it is installed; to be fixed in "
+                   "bayesgran.inference.store.write_netcdf")
+def test_psd_run_loads_no_dask_distributed(psd_run):
+    assert "distributed" not in psd_run
+
+
+@pytest.mark.parametrize("scene", ["demo", "weibull_silica_sand", "breakage_matrix_ch4",
+                                   "markov_silica_sand", "evolution_bard1993"])
+def test_validate_loads_only_the_scene_blocks(scene, tmp_path):
+    assert _loaded("validate", str(MODELS / f"{scene}.toml"), cwd=tmp_path) == []
+
+
+def test_triaxial_validate_loads_jax_and_the_constitutive_model(tmp_path):
+    loaded = _loaded("validate", str(MODELS / "rockfill_triaxial.toml"), cwd=tmp_path)
+    assert {"jax", "bayesgran.constitutive", "bayesgran.inference.triaxial"} <= set(loaded)
+    assert not set(DASK) & set(loaded)
+
+
+def test_load_scene_builds_nothing(tmp_path):
+    """Reading a scene imports neither PyMC nor PyTensor (nothing is compiled)."""
+    code = ("import sys\nfrom bayesgran.scene import load_scene\n"
+            f"load_scene({str(MODELS / 'demo.toml')!r})\n"
+            "print([m for m in ('pymc', 'pytensor') + "
+            f"{HEAVY!r} if m in sys.modules])")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.strip() == "[]"
