@@ -3,8 +3,9 @@
 #
 #   bash benchmarks/grainlearning/run_all.sh [N_REPLICATES] [VARIANT ...]
 #
-# 1. a snapshot of bayesgran at HEAD (git archive into reports/bench/grainlearning/src-<commit>),
-#    put first on PYTHONPATH, so uncommitted work in the tree does not enter the run;
+# 1. a snapshot of bayesgran/ at HEAD (git archive into reports/bench/grainlearning/src-<tree>,
+#    <tree> the hash of HEAD's bayesgran/ tree), put first on PYTHONPATH, so uncommitted
+#    work in the tree does not enter the run;
 # 2. make_replicates.py (N_REPLICATES, default 20: replicate 0 = the shipped data);
 # 3. run_gl.py on every replicate, per VARIANT (default: main tutorial_linear tutorial_log
 #    samples500);
@@ -16,8 +17,7 @@ shift || true
 if [ $# -eq 0 ]; then set -- main tutorial_linear tutorial_log samples500; fi
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$REPO"
-COMMIT="$(git rev-parse --short HEAD)"
-SRC="reports/bench/grainlearning/src-$COMMIT"
+SRC="reports/bench/grainlearning/src-$(git rev-parse --short HEAD:bayesgran)"
 if [ ! -d "$SRC/bayesgran" ]; then
     mkdir -p "$SRC"
     git archive HEAD bayesgran | tar -x -C "$SRC"
