@@ -67,8 +67,8 @@ from .triaxial_spec import NOISE, NUTS_SAMPLERS, TriaxialSpec
 
 __all__ = ["NOISE", "NUTS_SAMPLERS", "CountingNUTS", "Programme", "ProgrammeOp", "TriaxialSpec",
            "build_triaxial_model", "calibrate_triaxial", "failure_counts", "identification",
-           "isotropic_fit", "laplace_start", "make_simulator", "predict_paths", "programme",
-           "read_truth", "sample_triaxial"]
+           "isotropic_fit", "laplace_start", "make_forward", "make_simulator", "predict_paths",
+           "programme", "read_truth", "sample_triaxial"]
 
 @dataclass(frozen=True, eq=False)
 class Programme:
@@ -165,24 +165,38 @@ def _full_theta(x, spec: TriaxialSpec):
     return cm.Params(*base.at[idx].set(x))
 
 
-def make_simulator(prog: Programme, spec: TriaxialSpec):
-    """The JAX function ``x -> (y, failed, J)`` of the free parameters ``x``.
+def make_forward(prog: Programme, spec: TriaxialSpec):
+    """The JAX function ``x -> (y, status)`` of the free parameters ``x`` (no gradient).
 
-    ``y`` (2, tests, points): q and the second channel (eps_v or u) at the recorded
-    axial strains; ``failed``: number of tests whose simulation failed (float);
-    ``J`` = dy/dx (2, tests, points, n_free), 0 where the simulation failed. A
-    ``jax.custom_vjp`` whose backward pass is ``J^T g`` (forward-mode inside).
+    ``y`` (2, tests, points): q (kPa) and the second channel (eps_v, or u in kPa) at
+    the recorded axial strains, by the adaptive scheme of ``spec``; ``status``
+    (tests,): 0 for a finished simulation (see :mod:`bayesgran.constitutive.adaptive`).
     """
     p0, e_init = jnp.asarray(prog.p0), jnp.asarray(prog.e_init)
     strain, drained = jnp.asarray(prog.axial_strain), jnp.asarray(prog.drained)
     e1 = jnp.asarray(prog.e1)
 
-    def outputs(x):
+    def forward(x):
         r = simulate_programme_adaptive(_full_theta(x, spec), p0, e_init, strain, drained,
                                         e1_eval=e1, rtol=spec.rtol, atol=spec.atol,
                                         max_steps=spec.max_steps)
-        y = jnp.stack([r.q, jnp.where(drained[:, None], r.eps_v, r.u)])
-        return y, (y, r.status)
+        return jnp.stack([r.q, jnp.where(drained[:, None], r.eps_v, r.u)]), r.status
+
+    return forward
+
+
+def make_simulator(prog: Programme, spec: TriaxialSpec):
+    """The JAX function ``x -> (y, failed, J)`` of the free parameters ``x``.
+
+    ``y`` as in :func:`make_forward`; ``failed``: number of tests whose simulation
+    failed (float); ``J`` = dy/dx (2, tests, points, n_free), 0 where the simulation
+    failed. A ``jax.custom_vjp`` whose backward pass is ``J^T g`` (forward-mode inside).
+    """
+    forward = make_forward(prog, spec)
+
+    def outputs(x):
+        y, status = forward(x)
+        return y, (y, status)
 
     def with_jacobian(x):
         jac, (y, status) = jax.jacfwd(outputs, has_aux=True)(x)
