@@ -1,0 +1,204 @@
+"""What a scene kind provides to a recovery study: a small adapter per kind.
+
+The protocol
+------------
+An adapter is built from a validated scene and its data by the factory registered
+for the scene's kind in :data:`ADAPTERS` (``factory(scene, data) -> adapter``) and
+offers:
+
+``parameters : tuple[str, ...]``
+    Names of the scalar parameters the study checks, one name per scalar (a
+    parameter with a dimension is listed once per coordinate, e.g.
+    ``"lambda_p[VS=5MPa]"``).
+``units : Mapping[str, str]``
+    Units of each parameter (``"1"`` when dimensionless).
+``draw_prior(rng, size) -> {name: array (size,)}``
+    Independent draws from exactly the prior the calibration uses (same specs, same
+    scene overrides), NumPy only. Truths are drawn with it, and the prior variance
+    of the posterior contraction comes from it.
+``simulate(truth, rng) -> data``
+    Data with the scene's design (its sieves, its tests) simulated at ``truth``
+    (``{name: float}``) from the scene's own likelihood, in the form ``calibrate``
+    takes. Raise :class:`~bayesgran.errors.SimulationError` when the model cannot be
+    evaluated at the truth.
+``calibrate(data, sampler) -> arviz.InferenceData``
+    The scene's calibration of ``data`` with ``sampler``
+    (:class:`~bayesgran.inference.calibrate.SamplerSettings`; the study sets its
+    ``random_seed`` and ``cores=1``). ``sample_stats.diverging`` is read; a kind with
+    a simulator that can fail on a draw records the count in
+    ``posterior.attrs["simulation_failures_total"]``. Raise ``SimulationError`` (or let
+    PyMC's ``SamplingError`` through) when the calibration cannot run; the replicate
+    is then recorded as failed.
+``posterior_draws(idata) -> {name: array (chain, draw)}``
+    The posterior draws of every name in ``parameters``.
+``data_dataset(data) -> xarray.Dataset``
+    The simulated data for the replicate file, with ``units`` attributes.
+
+The adapter must pickle only if a user passes it around; the study itself sends the
+scene path to the Dask workers, and each worker builds (and caches) its own adapter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Mapping, Protocol
+
+import numpy as np
+import xarray as xr
+
+from ..errors import SceneError
+from ..inference.calibrate import CalibrationSpec, calibrate
+from ..inference.priors import default_priors, draw_prior
+from ..inference.sieve import SieveArrays, class_probabilities, sieve_arrays, simulate_passing
+from ..io import sieve_curve
+
+__all__ = ["RecoveryAdapter", "PsdAdapter", "ADAPTERS", "make_adapter", "draw_truth"]
+
+class RecoveryAdapter(Protocol):
+    """The part of a recovery study that depends on the scene kind (module docstring)."""
+
+    parameters: tuple[str, ...]
+    units: Mapping[str, str]
+
+    def draw_prior(self, rng: np.random.Generator, size: int) -> dict[str, np.ndarray]: ...
+
+    def simulate(self, truth: Mapping[str, float], rng: np.random.Generator): ...
+
+    def calibrate(self, data, sampler): ...
+
+    def posterior_draws(self, idata) -> dict[str, np.ndarray]: ...
+
+    def data_dataset(self, data) -> xr.Dataset: ...
+
+
+def draw_truth(adapter: RecoveryAdapter, rng: np.random.Generator,
+               fixed: Mapping[str, float]) -> dict[str, float]:
+    """One truth: a prior draw of every parameter, then the ``fixed`` ones replaced.
+
+    Every parameter is drawn even when fixed, so fixing one leaves the draws of the
+    others unchanged.
+    """
+    unknown = sorted(set(fixed) - set(adapter.parameters))
+    if unknown:
+        raise SceneError(f"cannot fix {unknown}: the scene's parameters are "
+                         f"{list(adapter.parameters)}")
+    draw = adapter.draw_prior(rng, 1)
+    return {name: float(fixed.get(name, draw[name][0])) for name in adapter.parameters}
+
+
+@dataclass(frozen=True)
+class _Slot:
+    """One scalar of a PSD calibration: parameter ``param`` of curve ``sample``
+    (``None`` when the parameter is shared by all curves)."""
+
+    name: str
+    param: str
+    sample: int | None
+
+
+@dataclass(frozen=True)
+class PsdAdapter:
+    """Recovery of a PSD scene: the primary ``[model] psd`` on the scene's sieve sets.
+
+    Truths are drawn from the priors the calibration builds (defaults of
+    :mod:`bayesgran.inference.priors`, centred on the largest dmax, with the scene's
+    ``[priors]``); every curve of the scene is simulated on its own sieves and dmax
+    with the Dirichlet-multinomial sieve likelihood at the scene's resolution and
+    calibrated with :func:`bayesgran.inference.calibrate.calibrate`. A ``[compare]``
+    list is ignored (the primary model is checked) and so are ``[indices]`` (derived
+    quantities, not parameters).
+    """
+
+    spec: CalibrationSpec
+    design: SieveArrays
+    priors: Mapping[str, dict]
+    slots: tuple[_Slot, ...]
+    source: str
+
+    @classmethod
+    def from_scene(cls, scene, curves) -> "PsdAdapter":
+        """The adapter of a validated PSD scene and its sieve curves."""
+        spec = scene.spec
+        if scene.evolution is not None:
+            raise SceneError("recovery studies of evolution laws are not implemented; use a "
+                             "scene without [evolution]", scene.path, "evolution")
+        if spec.likelihood != "dirichlet_multinomial":
+            raise SceneError("recovery studies simulate sieve analyses from the "
+                             "dirichlet_multinomial likelihood; the normal likelihood's "
+                             "draws are not valid sieve curves (passing may decrease or "
+                             "leave [0, 1])", scene.path, "likelihood.kind")
+        design = sieve_arrays(curves, spec.dmax_mm, spec.resolution, str(scene.data_path))
+        priors = {**default_priors(spec.model, float(design.dmax.max())),
+                  **{k: dict(v) for k, v in spec.priors.items()}}
+        single = len(design.samples) == 1
+        slots = []
+        for name in (*spec.psd_model().params, "concentration"):
+            if name in spec.shared:
+                slots.append(_Slot(name, name, None))
+            else:
+                slots += [_Slot(name if single else f"{name}[{sample}]", name, i)
+                          for i, sample in enumerate(design.samples)]
+        return cls(spec, design, priors, tuple(slots), str(scene.path))
+
+    @property
+    def parameters(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.slots)
+
+    @property
+    def units(self) -> dict[str, str]:
+        units = {**self.spec.psd_model().units, "concentration": "1"}
+        return {s.name: units[s.param] for s in self.slots}
+
+    def draw_prior(self, rng, size):
+        return {s.name: draw_prior(self.priors[s.param], rng, size) for s in self.slots}
+
+    def _value(self, truth, param, i):
+        slot = next(s for s in self.slots if s.param == param and s.sample in (i, None))
+        return float(truth[slot.name])
+
+    def simulate(self, truth, rng):
+        """One sieve curve per scene curve, on its sieves, with 100 % at its dmax."""
+        psd, arr = self.spec.psd_model(), self.design
+        curves = []
+        for i, sample in enumerate(arr.samples):
+            sizes, dmax = arr.sieve_mm[arr.present[i]], float(arr.dmax[i])
+            theta = {p: np.float64(self._value(truth, p, i)) for p in psd.params}
+            passing = simulate_passing(class_probabilities(psd, theta, sizes, dmax),
+                                       self._value(truth, "concentration", i),
+                                       self.spec.resolution, rng)
+            curves.append(sieve_curve(np.append(sizes, dmax), np.append(passing, 1.0),
+                                      sample=sample, metadata={"dmax_mm": dmax}))
+        return curves
+
+    def calibrate(self, data, sampler):
+        return calibrate(data, self.spec, sampler, self.source)
+
+    def posterior_draws(self, idata):
+        post = idata.posterior
+        return {s.name: post[s.param].values if s.sample is None
+                else post[s.param].values[..., s.sample] for s in self.slots}
+
+    def data_dataset(self, data):
+        arr = sieve_arrays(data, None, self.spec.resolution)
+        return xr.Dataset(
+            {"passing": (("sample", "sieve"), arr.passing,
+                         {"long_name": "simulated passing fraction", "units": "1"}),
+             "dmax": ("sample", arr.dmax, {"long_name": "largest particle size",
+                                           "units": "mm"})},
+            coords={"sample": list(arr.samples),
+                    "sieve": ("sieve", arr.sieve_mm, {"long_name": "sieve aperture size",
+                                                      "units": "mm"})})
+
+
+ADAPTERS: dict[str, Callable] = {"psd": PsdAdapter.from_scene}
+"""Scene kind -> ``factory(scene, data) -> adapter`` (see the module docstring). A
+factory whose adapter needs JAX imports its module inside the factory, so that a PSD
+study never loads JAX."""
+
+
+def make_adapter(scene, data) -> RecoveryAdapter:
+    """The recovery adapter of a scene's kind; a clear error for kinds without one."""
+    if scene.kind not in ADAPTERS:
+        raise SceneError(f"recovery studies are implemented for the scene kinds "
+                         f"{sorted(ADAPTERS)}, not '{scene.kind}'", scene.path, "scene.kind")
+    return ADAPTERS[scene.kind](scene, data)

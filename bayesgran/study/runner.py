@@ -1,0 +1,265 @@
+"""Running a recovery study on Dask: the study folder, its manifest, resuming.
+
+The study folder holds ``manifest.json`` (what the study is: input hashes, N, base
+seed, sampler overrides, SBC draws, fixed parameters), ``replicates/rep_NNNNN.nc``
+(one per finished replicate, written by the worker that ran it) and, at the end,
+``study.nc`` (:func:`bayesgran.study.summary.summarise`). An existing study folder
+is refused unless the run resumes it (``resume``: the manifest must match; every
+replicate whose file reads back is skipped) or starts it over (``force``).
+
+Replicates are Dask tasks (``dask.distributed``): on a ``LocalCluster`` of
+``workers`` processes with one thread each (each replicate samples its chains in
+sequence, ``cores=1``), or on the cluster of an existing scheduler. Workers of a
+remote cluster need bayesgran installed and the scene, its data and the study
+folder on a shared file system.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import shutil
+import time
+from pathlib import Path
+from typing import Callable, Mapping
+
+from .. import __version__
+from ..errors import BayesgranError
+from ..inference.store import ResultExistsError, atomic_write_text
+from .adapters import make_adapter
+from .replicate import (StudyConfig, input_digests, reads_back, replicate_path, run_replicate,
+                        study_scene)
+
+__all__ = ["DaskMissingError", "StudyMismatchError", "configure", "prepare_folder",
+           "pending_replicates", "run_replicates", "run_study"]
+
+MANIFEST = "manifest.json"
+SAMPLER_KEYS = ("draws", "tune", "chains", "target_accept")
+"""Scene sampler settings a study may override."""
+
+
+class StudyMismatchError(BayesgranError):
+    """``--resume`` of a study folder whose manifest differs from the request."""
+
+
+class DaskMissingError(BayesgranError, ImportError):
+    """Dask (``dask[distributed]``) is not installed."""
+
+
+def configure(scene, data, n_replicates: int, base_seed: int | None = None,
+              sampler: Mapping[str, float] | None = None, sbc_draws: int = 99,
+              fixed: Mapping[str, float] | None = None, out_dir=None,
+              command=()) -> StudyConfig:
+    """Check a study's settings against its scene and return its :class:`StudyConfig`.
+
+    Parameters
+    ----------
+    scene, data
+        The validated scene and its data (``bayesgran.scene.load_scene``,
+        ``bayesgran.kinds.load_data``).
+    n_replicates : int
+        Number of replicates N, >= 1.
+    base_seed : int, optional
+        Default: the scene's ``[sampler] random_seed``.
+    sampler : mapping, optional
+        Overrides of ``draws``, ``tune``, ``chains``, ``target_accept``.
+    sbc_draws : int
+        Thinned posterior draws per replicate for the SBC rank, at most
+        ``chains * draws``.
+    fixed : mapping, optional
+        Parameters held at a value instead of drawn from the prior.
+    out_dir : path-like, optional
+        Default: ``reports/recover_<scene name>``.
+    command : sequence of str
+        The command line, for the provenance of the study's files.
+
+    Raises
+    ------
+    BayesgranError
+        A setting is out of range or names an unknown parameter (named in the message).
+    """
+    sampler = {k: v for k, v in (sampler or {}).items() if v is not None}
+    for key, value in sampler.items():
+        if key not in SAMPLER_KEYS:
+            raise BayesgranError(f"sampler override '{key}': only {list(SAMPLER_KEYS)}")
+        if key == "target_accept" and not 0.5 <= value < 1:
+            raise BayesgranError(f"--target-accept must be in [0.5, 1), got {value}")
+        if key != "target_accept" and not (int(value) == value and value > 0):
+            raise BayesgranError(f"--{key} must be a positive integer, got {value}")
+    if n_replicates < 1:
+        raise BayesgranError(f"--replicates must be >= 1, got {n_replicates}")
+    draws = (sampler.get("draws", scene.sampler.draws)
+             * sampler.get("chains", scene.sampler.chains))
+    if not 1 <= sbc_draws <= draws:
+        raise BayesgranError(f"--sbc-draws must be in 1 .. chains x draws = {draws}, got "
+                             f"{sbc_draws}")
+    fixed = dict(fixed or {})
+    params = make_adapter(scene, data).parameters
+    for name, value in fixed.items():
+        if name not in params:
+            raise BayesgranError(f"--fix {name}: the scene's parameters are {list(params)}")
+        if not math.isfinite(value):
+            raise BayesgranError(f"--fix {name}: must be a finite number, got {value}")
+    seed = scene.sampler.random_seed if base_seed is None else base_seed
+    if seed < 0:
+        raise BayesgranError(f"--seed must be >= 0, got {seed}")
+    out = Path(out_dir) if out_dir is not None else Path("reports") / f"recover_{scene.name}"
+    return StudyConfig(scene_path=str(Path(scene.path).resolve()),
+                       input_sha256=input_digests(scene), n_replicates=int(n_replicates),
+                       base_seed=int(seed), sampler=sampler, sbc_draws=int(sbc_draws),
+                       fixed={k: float(v) for k, v in fixed.items()},
+                       out_dir=str(out.resolve()), command=tuple(command))
+
+
+def _differences(old: dict, new: dict) -> list[str]:
+    return [f"'{k}': the study has {old.get(k)!r}, this run asks {new.get(k)!r}"
+            for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+
+
+def prepare_folder(config: StudyConfig, resume: bool = False, force: bool = False) -> None:
+    """Apply the folder rules and write the manifest (atomically) for a new study.
+
+    Raises
+    ------
+    ResultExistsError
+        The folder holds files and neither ``resume`` nor ``force`` was given.
+    StudyMismatchError
+        ``resume`` and the manifest differs (every differing key is named), or there
+        is no study to resume.
+    """
+    if resume and force:
+        raise BayesgranError("give --resume (continue the study) or --force (start it "
+                             "over), not both")
+    out = Path(config.out_dir)
+    manifest = out / MANIFEST
+    occupied = out.is_dir() and any(out.iterdir())
+    if resume:
+        if not manifest.is_file():
+            raise StudyMismatchError(f"{out}: no recovery study to resume (no {MANIFEST})")
+        old = json.loads(manifest.read_text(encoding="utf-8"))["study"]
+        diff = _differences(old, json.loads(json.dumps(config.manifest())))
+        if diff:
+            raise StudyMismatchError(f"{manifest} does not match this run; "
+                                     + "; ".join(diff) + ". Rerun with the study's "
+                                     "settings, or pass --force to start it over")
+        for part in (out / "replicates").glob(".rep_*.part"):  # writes cut off by a kill
+            part.unlink()
+        return
+    if occupied and not force:
+        raise ResultExistsError(f"{out} holds a recovery study; pass --resume to continue "
+                                "it or --force to start it over")
+    if force:
+        shutil.rmtree(out / "replicates", ignore_errors=True)
+        (out / "study.nc").unlink(missing_ok=True)
+    record = {"result_kind": "recovery_study", "scene_file": config.scene_path,
+              "bayesgran_version": __version__,
+              "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "study": config.manifest()}
+    atomic_write_text(json.dumps(record, indent=2) + "\n", manifest, force=True)
+
+
+def pending_replicates(config: StudyConfig) -> list[int]:
+    """Indices of the replicates without a file that reads back."""
+    _, adapter = study_scene(config)
+    return [i for i in range(config.n_replicates)
+            if not reads_back(replicate_path(config.out_dir, i), i, adapter.parameters)]
+
+
+def _dask():
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError as exc:
+        raise DaskMissingError("recovery studies run their replicates on Dask; install it with "
+                          "pip install 'bayesgran[recover]' (or pip install "
+                          "'dask[distributed]')") from exc
+    return Client, LocalCluster, as_completed
+
+
+def run_replicates(config: StudyConfig, indices, workers: int = 2,
+                   scheduler: str | None = None, progress: Callable[[str], None] = print):
+    """Run replicates ``indices`` as Dask tasks; each worker writes its own files.
+
+    Parameters
+    ----------
+    workers : int
+        Worker processes of the ``LocalCluster`` (one thread each); ignored with
+        ``scheduler``.
+    scheduler : str, optional
+        Address of a running Dask scheduler, e.g. ``"tcp://10.0.0.5:8786"``.
+    progress : callable
+        Called with one line per finished replicate.
+
+    Returns the facts of the finished replicates (see
+    :func:`~bayesgran.study.replicate.run_replicate`). An exception in a replicate
+    cancels the remaining ones and propagates; the files written so far stay, so the
+    study can be resumed.
+    """
+    Client, LocalCluster, as_completed = _dask()
+    cluster = None if scheduler else LocalCluster(n_workers=workers, threads_per_worker=1,
+                                                  processes=True, dashboard_address=None)
+    client = Client(scheduler or cluster)
+    try:
+        futures = [client.submit(run_replicate, config, i, key=f"replicate-{i:05d}",
+                                 pure=False) for i in indices]
+        done = []
+        for future in as_completed(futures):
+            facts = future.result()
+            done.append(facts)
+            progress(f"replicate {facts['replicate']:5d} {facts['status']:6s} "
+                     f"{facts['wall_seconds']:6.1f} s, {facts['divergences']} divergences "
+                     f"({len(done)}/{len(futures)})")
+        return done
+    finally:
+        client.close()
+        if cluster is not None:
+            _close_quietly(cluster)
+
+
+def _close_quietly(cluster) -> None:
+    """Close a LocalCluster without the nanny's "still alive after 4.0 seconds, killing":
+    a worker process that has run PyMC takes seconds to finalise its interpreter, and
+    every replicate file is written (atomically) before the workers are stopped."""
+    nanny = logging.getLogger("distributed.nanny")
+    level = nanny.level
+    nanny.setLevel(logging.ERROR)
+    try:
+        cluster.close()
+    finally:
+        nanny.setLevel(level)
+
+
+def run_study(config: StudyConfig, workers: int = 2, scheduler: str | None = None,
+              resume: bool = False, force: bool = False, bins: int | None = None,
+              progress: Callable[[str], None] = print) -> Path:
+    """Run (or resume) a recovery study and write ``study.nc``; returns its path.
+
+    See the module docstring for the folder rules, :func:`run_replicates` for
+    ``workers``, ``scheduler`` and ``progress``, and
+    :func:`bayesgran.study.summary.summarise` for ``bins`` and the contents of
+    ``study.nc``. Nothing is written before the settings and Dask have been checked.
+    """
+    from ..inference.store import write_netcdf
+    from ..provenance import provenance, stamp
+    from .summary import summarise
+
+    _dask()
+    if bins is not None and (bins < 2 or (config.sbc_draws + 1) % bins):
+        raise BayesgranError(f"--sbc-bins must be >= 2 and divide sbc_draws + 1 = "
+                             f"{config.sbc_draws + 1}, got {bins}")
+    if scheduler is None and workers < 1:
+        raise BayesgranError(f"--workers must be >= 1, got {workers}")
+    prepare_folder(config, resume, force)
+    prov = provenance(study_scene(config)[0], seeds={"study": config.base_seed},
+                      argv=config.command or None)
+    pending = pending_replicates(config)
+    progress(f"{config.n_replicates - len(pending)} of {config.n_replicates} replicates "
+             f"done; running {len(pending)}")
+    start = time.perf_counter()
+    if pending:
+        run_replicates(config, pending, workers, scheduler, progress)
+    study = summarise(config, bins)
+    study.attrs.update({"session_seconds": round(time.perf_counter() - start, 1),
+                        "session_replicates": len(pending),
+                        "workers": "scheduler " + scheduler if scheduler else
+                        f"LocalCluster, {workers} workers x 1 thread"})
+    return write_netcdf(stamp(study, prov), Path(config.out_dir) / "study.nc", force=True)

@@ -1,0 +1,197 @@
+"""The study file ``study.nc``: every replicate in one table, and the aggregates.
+
+Per replicate (dims ``replicate`` and ``parameter``): the truth, posterior mean,
+variance and quantiles, the SBC rank, whether the central 50 % / 90 % intervals
+cover the truth, the posterior contraction ``1 - var_post / var_prior``, R-hat and
+bulk ESS; per replicate: divergences, simulation failures, the largest R-hat, the
+smallest ESS, wall time, status. Failed replicates (``failed == 1``) carry NaN and are
+left out of every aggregate.
+
+Per parameter: coverage of the 50 % and 90 % intervals with the binomial standard
+error, the exact (Clopper-Pearson) 95 % interval and the exact binomial test
+against the nominal level; the SBC rank histogram (``rank_bin``) with its
+chi-square uniformity test; the mean contraction; the bias (mean of posterior mean
+minus truth) with its standard error. The prior variance comes from prior draws
+(``prior_draws`` in the attrs, seeded from the study seed).
+
+Ranks are uniform only when every parameter's truth is drawn from the prior; with
+fixed parameters (``fixed`` attr) the ranks and coverage are a check at those values.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import xarray as xr
+from scipy import stats
+
+from .. import __version__
+from .replicate import StudyConfig, prior_rng, read_replicate, replicate_path, study_scene
+from .sbc import binomial_interval, default_bins, rank_counts, uniformity_test
+
+__all__ = ["summarise", "format_summary", "PRIOR_DRAWS"]
+
+PRIOR_DRAWS = 20000
+"""Prior draws behind the prior mean and variance (the contraction's reference)."""
+
+_UNITS = "as parameter_units"
+
+
+def _attrs(long_name: str, units: str = _UNITS) -> dict:
+    return {"long_name": long_name, "units": units}
+
+
+def _table(config: StudyConfig) -> xr.Dataset:
+    """The replicate files stacked on dim ``replicate``, status and error as variables."""
+    reps = [read_replicate(replicate_path(config.out_dir, i))
+            for i in range(config.n_replicates)]
+    table = xr.concat(reps, dim="replicate", coords="minimal", compat="override",
+                      combine_attrs="override")
+    failed = [int(r.attrs["status"] != "ok") for r in reps]
+    return table.assign(
+        replicate=("replicate", np.arange(config.n_replicates)),
+        failed=("replicate", np.array(failed, np.int8),
+                {"long_name": "calibration failed (1) or ran (0)", "units": "1"}),
+        error=("replicate", [r.attrs["error"] for r in reps], {"long_name": "failure message"}))
+
+
+def _per_replicate(table: xr.Dataset, prior_var: xr.DataArray) -> xr.Dataset:
+    truth = table["truth"]
+    q = table["post_quantile"]
+    ok = table["failed"] == 0
+    rank = (table["sbc_draws"] < truth).sum("sbc_draw").where(ok)
+    cover = {level: ((q.sel(quantile=lo) <= truth) & (truth <= q.sel(quantile=hi)))
+             .astype(float).where(ok)
+             for level, lo, hi in ((50, 0.25, 0.75), (90, 0.05, 0.95))}
+    return xr.Dataset({
+        "rank": rank.assign_attrs(_attrs("SBC rank: thinned posterior draws below the truth",
+                                         "count")),
+        "covered_50": cover[50].assign_attrs(_attrs("central 50 % interval covers the truth",
+                                                    "1")),
+        "covered_90": cover[90].assign_attrs(_attrs("central 90 % interval covers the truth",
+                                                    "1")),
+        "contraction": (1.0 - table["post_var"] / prior_var).assign_attrs(
+            _attrs("posterior contraction 1 - var_post / var_prior", "1")),
+        "r_hat_max": table["r_hat"].max("parameter").assign_attrs(
+            _attrs("largest R-hat of the replicate", "1")),
+        "ess_bulk_min": table["ess_bulk"].min("parameter").assign_attrs(
+            _attrs("smallest bulk ESS of the replicate", "1"))})
+
+
+def _coverage(covered: xr.DataArray, level: int) -> dict[str, xr.DataArray]:
+    n = covered.notnull().sum("replicate")
+    k = covered.sum("replicate")
+    rate = k / n
+    bounds = [binomial_interval(int(ki), int(ni)) for ki, ni in zip(k.values, n.values)]
+    p_value = [stats.binomtest(int(ki), int(ni), level / 100).pvalue if ni else np.nan
+               for ki, ni in zip(k.values, n.values)]
+    dim = "parameter"
+    label = f"central {level} % interval"
+    return {f"coverage_{level}": rate.assign_attrs(_attrs(f"coverage of the {label}", "1")),
+            f"coverage_{level}_se": np.sqrt(rate * (1 - rate) / n).assign_attrs(
+                _attrs(f"binomial standard error of the {label} coverage", "1")),
+            f"coverage_{level}_lower": xr.DataArray([b[0] for b in bounds], dims=dim,
+                                                    attrs=_attrs("exact 95 % lower bound of "
+                                                                 f"the {label} coverage", "1")),
+            f"coverage_{level}_upper": xr.DataArray([b[1] for b in bounds], dims=dim,
+                                                    attrs=_attrs("exact 95 % upper bound of "
+                                                                 f"the {label} coverage", "1")),
+            f"coverage_{level}_pvalue": xr.DataArray(
+                p_value, dims=dim, attrs=_attrs(f"exact binomial test of {level} % coverage",
+                                                "1"))}
+
+
+def _sbc(rank: xr.DataArray, n_ranks: int, bins: int) -> dict[str, xr.DataArray]:
+    counts, chi2, p = [], [], []
+    for name in rank["parameter"].values:
+        r = rank.sel(parameter=name).values
+        c = rank_counts(r[np.isfinite(r)].astype(int), n_ranks, bins)
+        stat, p_value = uniformity_test(c)
+        counts.append(c)
+        chi2.append(stat)
+        p.append(p_value)
+    width = n_ranks // bins
+    return {"rank_counts": xr.DataArray(
+                np.array(counts), dims=("parameter", "rank_bin"),
+                coords={"rank_bin": np.arange(bins) * width},
+                attrs=_attrs(f"replicates with rank in [rank_bin, rank_bin + {width})",
+                             "count")),
+            "sbc_chi2": xr.DataArray(chi2, dims="parameter",
+                                     attrs=_attrs("chi-square statistic of rank uniformity",
+                                                  "1")),
+            "sbc_pvalue": xr.DataArray(p, dims="parameter",
+                                       attrs=_attrs(f"p-value of rank uniformity (chi-square, "
+                                                    f"{bins - 1} dof)", "1"))}
+
+
+def summarise(config: StudyConfig, bins: int | None = None) -> xr.Dataset:
+    """Read every replicate file of the study and build the ``study.nc`` Dataset.
+
+    Parameters
+    ----------
+    bins : int, optional
+        SBC histogram bins; a divisor of ``sbc_draws + 1``. Default: the most bins
+        with at least 5 replicates expected in each (:func:`~bayesgran.study.sbc.default_bins`).
+    """
+    scene, adapter = study_scene(config)
+    table = _table(config)
+    prior = adapter.draw_prior(prior_rng(config.base_seed), PRIOR_DRAWS)
+    prior_mean = xr.DataArray([prior[p].mean() for p in adapter.parameters], dims="parameter",
+                              attrs=_attrs("prior mean (from prior draws)"))
+    prior_var = xr.DataArray([prior[p].var() for p in adapter.parameters], dims="parameter",
+                             attrs=_attrs("prior variance (from prior draws)",
+                                          "square of parameter_units"))
+    per = _per_replicate(table, prior_var)
+    ok = table["failed"] == 0
+    n_ok = int(ok.sum())
+    n_ranks = config.sbc_draws + 1
+    bins = bins or default_bins(n_ranks, n_ok)
+    error = (table["post_mean"] - table["truth"]).where(ok)
+    study = xr.merge([table, per, xr.Dataset({
+        "prior_mean": prior_mean, "prior_var": prior_var,
+        **_coverage(per["covered_50"], 50), **_coverage(per["covered_90"], 90),
+        **_sbc(per["rank"], n_ranks, bins),
+        "contraction_mean": per["contraction"].mean("replicate").assign_attrs(
+            _attrs("mean posterior contraction over replicates", "1")),
+        "bias": error.mean("replicate").assign_attrs(
+            _attrs("mean of posterior mean minus truth")),
+        "bias_se": (error.std("replicate", ddof=1) / np.sqrt(n_ok)).assign_attrs(
+            _attrs("standard error of the bias"))})], combine_attrs="override")
+    study.attrs = {}
+    sampler = {k: getattr(scene.sampler, k) for k in ("draws", "tune", "chains",
+                                                      "target_accept")}
+    study.attrs.update({
+        "result_kind": "recovery_study", "scene": scene.name, "scene_kind": scene.kind,
+        "scene_file": config.scene_path, "description": scene.description,
+        "input_sha256": json.dumps(dict(config.input_sha256)),
+        "n_replicates": config.n_replicates, "n_ok": n_ok,
+        "n_failed": config.n_replicates - n_ok, "base_seed": config.base_seed,
+        "sampler": json.dumps({**sampler, **config.sampler, "cores": 1}),
+        "sbc_draws": config.sbc_draws, "sbc_bins": bins, "prior_draws": PRIOR_DRAWS,
+        "fixed": json.dumps(dict(config.fixed)),
+        "divergences_total": int(table["divergences"].sum()),
+        "replicates_with_divergences": int((table["divergences"] > 0).sum()),
+        "simulation_failures_total": int(table["simulation_failures"].sum()),
+        "wall_seconds_total": float(table["wall_seconds"].sum()),
+        "wall_seconds_median": float(table["wall_seconds"].median()),
+        "bayesgran_version": __version__})
+    return study
+
+
+def format_summary(study: xr.Dataset) -> str:
+    """The study's per-parameter results and run facts as plain text (for a terminal)."""
+    a = study.attrs
+    lines = [f"{a['scene']}: {a['n_ok']} of {a['n_replicates']} replicates calibrated, "
+             f"{a['divergences_total']} divergences in {a['replicates_with_divergences']} "
+             f"replicates, {a['simulation_failures_total']} simulation failures, median "
+             f"{a['wall_seconds_median']:.1f} s per replicate",
+             f"{'parameter':<16}{'cover 50 %':>15}{'cover 90 %':>15}{'SBC p':>9}"
+             f"{'contraction':>13}{'bias':>12}"]
+    for name in study["parameter"].values:
+        s = study.sel(parameter=name)
+        cover = "".join(f"{float(s[f'coverage_{q}']):>8.3f} +-{float(s[f'coverage_{q}_se']):.3f}"
+                        for q in (50, 90))
+        lines.append(f"{name:<16}{cover}{float(s['sbc_pvalue']):>9.3g}"
+                     f"{float(s['contraction_mean']):>13.4f}{float(s['bias']):>12.4g}")
+    return "\n".join(lines)
