@@ -8,6 +8,16 @@
 Errors in the input end the command with one line on stderr and exit code 2;
 an existing result without ``--force`` gives exit code 3. Nothing is written
 before the input has been validated.
+
+While ``run`` works, ``<out>/posterior.nc.running`` says so (pid, host, start, scene
+hash). Ctrl-C (SIGINT) or SIGTERM stops it: the draws so far go to
+``<out>/posterior.partial.nc`` (``complete = 0``, ``interrupted = "<time> by SIGINT"``),
+an earlier ``posterior.nc`` is untouched, the marker says ``interrupted`` and the exit
+code is 130 (143 for SIGTERM). A run that was killed leaves its marker ``running``; the
+next run in that folder says so on stderr and goes ahead (its process is gone, nothing
+of it is in ``posterior.nc``), but refuses (exit code 3) while that process is still
+alive, unless ``--force``. Every result records its provenance
+(:mod:`bayesgran.provenance`); ``report`` shows it, and a banner on a partial result.
 """
 
 from __future__ import annotations
@@ -64,9 +74,9 @@ def _cmd_validate(args):
 
 
 def _cmd_run(args):
-    from .inference.calibrate import calibrate
-    from .inference.compare import compare_models, comparison_dataset
-    from .inference.store import write_netcdf
+    from .inference.store import close_run, open_run, write_netcdf
+    from .interrupt import interrupted, interruptible
+    from .provenance import provenance, stamp
 
     scene, curves = _load(args.scene)
     out_dir = Path(args.out) if args.out else scene.output_dir
@@ -75,7 +85,57 @@ def _cmd_run(args):
         raise ResultExistsError(f"{target} exists; pass --force to replace it")
     _check_model(scene, curves)
     sampler = scene.sampler if not args.quiet else _quiet(scene.sampler)
+    prov = provenance(scene, argv=args.command_line)
+    previous = open_run(target, prov, force=args.force)
+    if previous:
+        print(f"bayesgran: warning: {previous}", file=sys.stderr)
+    written = False
+    try:
+        with interruptible():
+            idata = _sample(scene, curves, sampler)
+            stop = interrupted()
+            if stop:
+                return _keep_partial(idata, target, prov, sampler, stop)
+            write_netcdf(stamp(idata, prov), target, force=args.force)
+            written = True
+            close_run(target, "complete")
+    except BaseException as exc:
+        if not written:
+            close_run(target, "interrupted" if isinstance(exc, KeyboardInterrupt)
+                      else "failed", f"{type(exc).__name__}: {exc}")
+        raise
+    print(f"wrote {target}")
+    if not args.no_report:
+        print(f"wrote {_report(idata, out_dir, scene.description or scene.name)}")
+
+
+def _sample(scene, curves, sampler):
+    """The scene's posterior with its run facts in ``posterior.attrs``; None when the run
+    was interrupted before any draw could be kept."""
+    from .interrupt import interrupted
+
     start = time.perf_counter()
+    try:
+        idata = _calibrate(scene, curves, sampler)
+    except (KeyboardInterrupt, ValueError):
+        # pm.sample raises ValueError when no chain got past tuning; an interrupt while
+        # the draws are processed leaves nothing to keep
+        if interrupted() is None:
+            raise
+        return None
+    idata.posterior.attrs.update({
+        "scene": scene.name, "scene_file": str(scene.path), "data_file": str(scene.data_path),
+        "run_seconds": round(time.perf_counter() - start, 1), "bayesgran_version": __version__,
+        "divergences": int(idata.sample_stats["diverging"].sum()),
+        "draws_planned": sampler.draws, "chains_planned": sampler.chains})
+    return idata
+
+
+def _calibrate(scene, curves, sampler):
+    """Sample the scene's posterior (every scene kind, comparison and evolution law)."""
+    from .inference.calibrate import calibrate
+    from .inference.compare import compare_models, comparison_dataset
+
     if scene.kind != "psd":
         from .kinds import calibrate as calibrate_kind
         idata = calibrate_kind(scene, curves, sampler)
@@ -83,8 +143,10 @@ def _cmd_run(args):
         models = list(dict.fromkeys((scene.spec.model,) + scene.compare))
         table, fits = compare_models(curves, models, scene.spec, sampler, str(scene.data_path))
         idata = fits[scene.spec.model]
-        idata.add_groups(model_comparison=comparison_dataset(table), warn_on_custom_groups=False)
-        print(table.to_string())
+        if table is not None:
+            idata.add_groups(model_comparison=comparison_dataset(table),
+                             warn_on_custom_groups=False)
+            print(table.to_string())
     elif scene.evolution is not None:
         from .inference.evolution import calibrate_series
         idata = calibrate_series(curves, scene.evolution, scene.spec, sampler,
@@ -92,14 +154,26 @@ def _cmd_run(args):
     else:
         idata = calibrate(curves, scene.spec, sampler, str(scene.data_path))
     _derived(idata, scene, curves)
-    idata.posterior.attrs.update({
-        "scene": scene.name, "scene_file": str(scene.path), "data_file": str(scene.data_path),
-        "run_seconds": round(time.perf_counter() - start, 1), "bayesgran_version": __version__,
-        "divergences": int(idata.sample_stats["diverging"].sum())})
-    write_netcdf(idata, target, force=args.force)
-    print(f"wrote {target}")
-    if not args.no_report:
-        print(f"wrote {_report(idata, out_dir, scene.description or scene.name)}")
+    return idata
+
+
+def _keep_partial(idata, target, prov, sampler, stop) -> int:
+    """Write the draws of an interrupted run to the partial file; returns the exit code."""
+    from .inference.store import close_run, partial_path, write_netcdf
+    from .provenance import stamp
+
+    if idata is None:
+        note = f"interrupted {stop} before any draw could be kept; nothing written"
+    else:
+        partial = partial_path(target)
+        write_netcdf(stamp(idata, prov, interrupted=str(stop)), partial, force=True)
+        post = idata.posterior
+        note = (f"interrupted {stop}; partial result {partial} ({post.sizes['draw']} draws of "
+                f"{sampler.draws}, {post.sizes['chain']} of {sampler.chains} chains), "
+                f"report it with: bayesgran report {partial}")
+    close_run(target, "interrupted", note)
+    print(f"bayesgran: {note}; any earlier {target} is untouched", file=sys.stderr)
+    return stop.exit_code
 
 
 def _report(idata, out_dir, title):
@@ -132,6 +206,7 @@ def _quiet(sampler):
 
 def _cmd_compare(args):
     from .inference.compare import compare_models
+    from .interrupt import interrupted, interruptible
 
     scene, curves = _load(args.scene)
     models = [m.strip() for m in args.models.split(",") if m.strip()]
@@ -146,7 +221,18 @@ def _cmd_compare(args):
                          scene.path, "likelihood.kind")
     _check_model(scene, curves)
     sampler = scene.sampler if not args.quiet else _quiet(scene.sampler)
-    table, _ = compare_models(curves, models, scene.spec, sampler, str(scene.data_path))
+    with interruptible():
+        try:
+            table, _ = compare_models(curves, models, scene.spec, sampler,
+                                      str(scene.data_path))
+        except ValueError:  # pm.sample when interrupted before any chain got past tuning
+            if interrupted() is None:
+                raise
+            table = None
+        stop = interrupted()
+        if stop:
+            print(f"bayesgran: interrupted {stop}; no comparison", file=sys.stderr)
+            return stop.exit_code
     print(table.to_string())
 
 
@@ -160,7 +246,9 @@ def _cmd_report(args):
         raise
     except (OSError, ValueError) as exc:  # not NetCDF/HDF5: one line, not a traceback
         raise BayesgranError(f"{path}: cannot read as a results file ({exc})") from None
-    out_dir = Path(args.out) if args.out else path.parent
+    complete = int(idata.posterior.attrs.get("complete", 1))
+    # a partial result's report must not replace the complete result's report beside it
+    out_dir = Path(args.out) if args.out else path.parent / ("" if complete else "partial")
     print(f"wrote {_report(idata, out_dir, idata.posterior.attrs.get('scene'))}")
 
 
@@ -192,16 +280,21 @@ def _parser():
 
 def main(argv=None) -> int:
     """Entry point of the ``bayesgran`` console script; returns the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
+    args.command_line = ["bayesgran", *argv]
     try:
-        args.func(args)
+        code = args.func(args)
+    except KeyboardInterrupt:
+        print("bayesgran: interrupted", file=sys.stderr)
+        return 130
     except ResultExistsError as exc:
         print(f"bayesgran: error: {exc}", file=sys.stderr)
         return 3
     except (BayesgranError, FileNotFoundError) as exc:
         print(f"bayesgran: error: {exc}", file=sys.stderr)
         return 2
-    return 0
+    return code or 0
 
 
 if __name__ == "__main__":

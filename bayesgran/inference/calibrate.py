@@ -25,6 +25,7 @@ import xarray as xr
 from .._arviz import az  # imported before pymc: silences its notice
 from .._math import pytensor_namespace
 from ..errors import SceneError
+from ..interrupt import stop_sampling
 from ..psd.grading import PERCENTILES, grading_indices
 from ..psd.models import get_model
 from .priors import default_priors, make_prior
@@ -145,7 +146,7 @@ class SamplerSettings:
                   "progressbar": self.progressbar, "idata_kwargs": {"log_likelihood": True}}
         with model:
             if self.nuts_sampler == "pymc":
-                idata = pm.sample(cores=self.cores, **common,
+                idata = pm.sample(cores=self.cores, callback=stop_sampling, **common,
                                   mp_ctx="forkserver" if "jax" in sys.modules else None)
             else:  # one CPU device: chains one after the other (numpyro) or vmapped
                 method = "sequential" if self.nuts_sampler == "numpyro" else "vectorized"

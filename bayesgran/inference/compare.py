@@ -28,6 +28,7 @@ import numpy as np
 import xarray as xr
 
 from .._arviz import az
+from ..interrupt import interrupted
 from .calibrate import CalibrationSpec, SamplerSettings, calibrate
 
 __all__ = ["compare_models", "comparison_dataset", "with_evidence"]
@@ -86,12 +87,14 @@ def compare_models(curves, models: Sequence[str], spec: CalibrationSpec = Calibr
 
     Returns
     -------
-    table : pandas.DataFrame
+    table : pandas.DataFrame or None
         ``az.compare`` output (rank 0 = best expected log predictive density), with the
         largest Pareto k of each fit (``pareto_k_max``) and, when ``sampler`` runs SMC,
-        the log evidence (:func:`with_evidence`).
+        the log evidence (:func:`with_evidence`); None when the run was interrupted
+        (:mod:`bayesgran.interrupt`).
     fits : dict of str to InferenceData
-        The posterior of every model.
+        The posterior of every model; when interrupted, those sampled so far, the last
+        one partial.
     """
     if spec.likelihood != "dirichlet_multinomial":
         raise ValueError("model comparison uses the dirichlet_multinomial likelihood")
@@ -103,6 +106,8 @@ def compare_models(curves, models: Sequence[str], spec: CalibrationSpec = Calibr
         own = spec.priors if name == spec.model else {
             k: v for k, v in spec.priors.items() if k == "concentration"}
         fits[name] = calibrate(curves, replace(spec, model=name, priors=own), sampler, source)
+        if interrupted():
+            return None, fits
     with warnings.catch_warnings():
         # high Pareto k is reported in the table's warning column, not as a warning
         warnings.simplefilter("ignore", UserWarning)
