@@ -209,6 +209,24 @@ def _flagged_table(study: xr.Dataset, limit: int = 50) -> str:
                      "error"], rows) + more)
 
 
+def _figure_sections(study, sections, figs, caveat) -> list[str]:
+    return [
+        sections.h2("sbc", "SBC rank histograms") + caveat + figs.embed(
+            "sbc_ranks", _rank_figure(study),
+            "Rank of the truth among the thinned posterior draws, over the replicates that "
+            "calibrated. Grey: the 99 % range of each bar if the ranks are uniform; line: its "
+            "expectation. A U shape means overconfident posteriors, a hump underconfident, "
+            "a slope biased."),
+        sections.h2("coverage", "Coverage") + figs.embed(
+            "coverage", _coverage_figure(study),
+            "Fraction of replicates whose central 50 % and 90 % posterior intervals hold the "
+            "truth, with exact 95 % intervals; dashed: the nominal levels."),
+        sections.h2("recovery", "Truth against posterior") + figs.embed(
+            "recovery", _recovery_figure(study),
+            "Posterior mean and central 90 % interval against the truth, one point per "
+            "replicate; red: the interval misses the truth.")]
+
+
 def build_study_report(study, out_dir, title: str | None = None) -> Path:
     """Write ``report.html`` and ``figures/*.png`` of a recovery study.
 
@@ -236,22 +254,13 @@ def build_study_report(study, out_dir, title: str | None = None) -> Path:
     caveat = ("" if not fixed else
               "<p>Some parameters were held fixed, so the truths are not prior draws: "
               "ranks need not be uniform even for a calibrated posterior.</p>")
-    parts = [
-        sections.h2("summary", "Parameters") + _parameter_table(study),
-        sections.h2("sbc", "SBC rank histograms") + caveat + figs.embed(
-            "sbc_ranks", _rank_figure(study),
-            "Rank of the truth among the thinned posterior draws, over the replicates that "
-            "calibrated. Grey: the 99 % range of each bar if the ranks are uniform; line: its "
-            "expectation. A U shape means overconfident posteriors, a hump underconfident, "
-            "a slope biased."),
-        sections.h2("coverage", "Coverage") + figs.embed(
-            "coverage", _coverage_figure(study),
-            "Fraction of replicates whose central 50 % and 90 % posterior intervals hold the "
-            "truth, with exact 95 % intervals; dashed: the nominal levels."),
-        sections.h2("recovery", "Truth against posterior") + figs.embed(
-            "recovery", _recovery_figure(study),
-            "Posterior mean and central 90 % interval against the truth, one point per "
-            "replicate; red: the interval misses the truth."),
+    parts = [sections.h2("summary", "Parameters") + _parameter_table(study)]
+    if study.attrs["n_ok"]:
+        parts += _figure_sections(study, sections, figs, caveat)
+    else:
+        parts.append('<p class="flag">No replicate calibrated: see the flagged replicates '
+                     "below for the errors.</p>")
+    parts += [
         sections.h2("run", "Run facts") + _facts_table(study),
         sections.h2("flagged", "Flagged replicates") + _flagged_table(study),
         provenance_section(study, sections.h2("provenance", "Provenance"))]

@@ -27,13 +27,14 @@ from typing import Mapping
 import numpy as np
 import xarray as xr
 
-from ..errors import SceneError, SimulationError
+from ..errors import BayesgranError, SceneError, SimulationError
 from ..inference.store import atomic_write
 from .adapters import draw_truth, make_adapter
 from .sbc import thin
 
-__all__ = ["StudyConfig", "replicate_seeds", "prior_rng", "replicate_path", "run_replicate",
-           "read_replicate", "reads_back", "input_digests", "study_scene"]
+__all__ = ["IncompleteSamplingError", "StudyConfig", "replicate_seeds", "prior_rng",
+           "replicate_path", "run_replicate", "read_replicate", "reads_back", "input_digests",
+           "study_scene"]
 
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 """Posterior quantiles kept per replicate: the central 50 % and 90 % intervals and
@@ -212,14 +213,34 @@ def _replicate_dataset(config, index, adapter, truth, stats, facts) -> xr.Datase
     return ds
 
 
+class IncompleteSamplingError(BayesgranError, RuntimeError):
+    """A replicate's sampler stopped before its last draw."""
+
+
+def _check_complete(idata, sampler, index: int) -> None:
+    sizes = idata.posterior.sizes
+    if (sizes["chain"], sizes["draw"]) != (sampler.chains, sampler.draws):
+        raise IncompleteSamplingError(
+            f"replicate {index}: sampling stopped at {sizes['chain']} chains x "
+            f"{sizes['draw']} draws of {sampler.chains} x {sampler.draws} (interrupted?); "
+            "not written, --resume runs it again")
+
+
 def run_replicate(config: StudyConfig, index: int) -> dict:
     """Draw the truth, simulate, calibrate, and write ``rep_NNNNN.nc`` atomically.
 
     A simulation or calibration that cannot run (a ``SimulationError``, PyMC's
     ``SamplingError``) is written as a failed replicate (``status = "failed"``, the
     message in ``error``, posterior numbers NaN) and counted in the study; other
-    exceptions propagate. Returns the replicate's facts (status, diagnostics, wall time) for
-    progress messages.
+    exceptions propagate. Returns the replicate's facts (status, diagnostics, wall
+    time) for progress messages.
+
+    Raises
+    ------
+    IncompleteSamplingError
+        The posterior has fewer chains or draws than asked (PyMC returns the draws so
+        far when a worker gets SIGINT, e.g. Ctrl-C in the terminal): nothing is written,
+        so a resumed study runs the replicate again.
     """
     from pymc.exceptions import SamplingError
 
@@ -238,6 +259,7 @@ def run_replicate(config: StudyConfig, index: int) -> dict:
         data = adapter.simulate(truth, np.random.default_rng(data_seed))
         with _quiet_sampling():
             idata = adapter.calibrate(data, sampler)
+            _check_complete(idata, sampler, index)
             stats = _posterior_summary(adapter, idata, config.sbc_draws)
         facts["divergences"] = int(idata.sample_stats["diverging"].sum())
         facts["simulation_failures"] = int(

@@ -82,8 +82,11 @@ def uniformity_test(counts: np.ndarray) -> tuple[float, float]:
 
     Returns ``(chi2, p_value)`` with ``bins - 1`` degrees of freedom; a small p-value
     (say < 0.01) says the ranks are not uniform, i.e. the posterior is miscalibrated.
+    Both are NaN without any count (no replicate calibrated).
     """
     counts = np.asarray(counts, float)
+    if not counts.sum():
+        return float("nan"), float("nan")
     expected = counts.sum() / counts.size
     chi2 = float(np.sum((counts - expected) ** 2) / expected)
     return chi2, float(stats.chi2.sf(chi2, counts.size - 1))
