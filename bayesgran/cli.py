@@ -4,6 +4,7 @@
     bayesgran validate models/demo.toml          check the scene and its data, no sampling
     bayesgran compare models/demo.toml --models tong,fredlund
     bayesgran report reports/demo/posterior.nc   rebuild a report from a results file
+    bayesgran recover models/recover_psd.toml --replicates 200   recovery study / SBC on Dask
 
 Errors in the input end the command with one line on stderr and exit code 2;
 an existing result without ``--force`` gives exit code 3. Nothing is written
@@ -238,8 +239,12 @@ def _cmd_compare(args):
 
 def _cmd_report(args):
     from .inference.store import read_netcdf
+    from .report.study import build_study_report, is_study_file
 
     path = Path(args.posterior)
+    if is_study_file(path):  # result_kind = "recovery_study"
+        print(f"wrote {build_study_report(path, Path(args.out) if args.out else path.parent)}")
+        return
     try:
         idata = read_netcdf(path)
     except FileNotFoundError:
@@ -250,6 +255,39 @@ def _cmd_report(args):
     # a partial result's report must not replace the complete result's report beside it
     out_dir = Path(args.out) if args.out else path.parent / ("" if complete else "partial")
     print(f"wrote {_report(idata, out_dir, idata.posterior.attrs.get('scene'))}")
+
+
+def _fixed(values) -> dict[str, float]:
+    """``--fix name=value`` options as a dict."""
+    fixed = {}
+    for item in values or []:
+        name, _, value = item.partition("=")
+        try:
+            fixed[name.strip()] = float(value)
+        except ValueError:  # no '=', or not a number after it
+            raise BayesgranError(f"--fix {item}: write name=value, e.g. --fix kappa_p=1.2"
+                                 ) from None
+    return fixed
+
+
+def _cmd_recover(args):
+    from .report.study import build_study_report, read_study
+    from .study.runner import configure, run_study
+    from .study.summary import format_summary
+
+    scene, data = _load(args.scene)
+    _check_model(scene, data)
+    config = configure(scene, data, args.replicates, args.seed,
+                       {"draws": args.draws, "tune": args.tune, "chains": args.chains,
+                        "target_accept": args.target_accept},
+                       args.sbc_draws, _fixed(args.fix), args.out, args.command_line)
+    path = run_study(config, args.workers, args.scheduler, args.resume, args.force,
+                     args.sbc_bins)
+    print(f"wrote {path}")
+    study = read_study(path)
+    print(format_summary(study))
+    if not args.no_report:
+        print(f"wrote {build_study_report(study, path.parent)}")
 
 
 def _parser():
@@ -275,6 +313,31 @@ def _parser():
     rep.add_argument("posterior")
     rep.add_argument("--out", help="output folder (default: next to the file)")
     rep.set_defaults(func=_cmd_report)
+    rec = sub.add_parser("recover", help="recovery study / simulation-based calibration: "
+                         "simulate from the scene's prior and likelihood, calibrate, summarise")
+    rec.add_argument("scene")
+    rec.add_argument("--replicates", type=int, required=True, help="number of replicates N")
+    rec.add_argument("--out", help="study folder (default: reports/recover_<scene name>)")
+    again = rec.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="continue the study in --out: skip every finished replicate")
+    again.add_argument("--force", action="store_true", help="start an existing study over")
+    rec.add_argument("--seed", type=int, help="base seed (default: the scene's random_seed)")
+    rec.add_argument("--fix", action="append", metavar="NAME=VALUE",
+                     help="hold a parameter at a value instead of drawing it (repeatable)")
+    for opt, kind in (("--draws", int), ("--tune", int), ("--chains", int),
+                      ("--target-accept", float)):
+        rec.add_argument(opt, type=kind, help="override the scene's [sampler] value")
+    rec.add_argument("--sbc-draws", type=int, default=99,
+                     help="thinned posterior draws L the truth is ranked among (default 99)")
+    rec.add_argument("--sbc-bins", type=int, help="rank histogram bins, dividing L + 1 "
+                     "(default: the most with >= 5 replicates expected per bin)")
+    rec.add_argument("--workers", type=int, default=2,
+                     help="LocalCluster worker processes, one thread each (default 2)")
+    rec.add_argument("--scheduler", metavar="ADDRESS",
+                     help="use a running Dask scheduler, e.g. tcp://host:8786")
+    rec.add_argument("--no-report", action="store_true", help="skip report.html")
+    rec.set_defaults(func=_cmd_recover)
     return parser
 
 
