@@ -2,8 +2,9 @@
 
 A replicate is a pure function of the study configuration and its index
 (:func:`run_replicate`), so any replicate can be re-run alone and gives the same
-file. It runs on a Dask worker and writes ``replicates/rep_NNNNN.nc`` itself, through
-a temporary file and an atomic rename: a study killed half way leaves only complete
+truth, data and posterior draws (only its wall time and provenance times differ).
+It runs on a Dask worker and writes ``replicates/rep_NNNNN.nc`` itself, through a
+temporary file and an atomic rename: a study killed half way leaves only complete
 replicate files (and perhaps a ``.rep_*.part`` temporary, removed on resume).
 
 Seeds: replicate ``i`` of a study with base seed ``s`` uses
@@ -43,7 +44,8 @@ the median."""
 
 @dataclass(frozen=True)
 class StudyConfig:
-    """Everything a replicate depends on; the part compared on ``--resume``.
+    """Everything a replicate depends on; :meth:`manifest` is the part a resumed study
+    must share with the one it continues.
 
     Parameters
     ----------
