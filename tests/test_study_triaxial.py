@@ -75,3 +75,38 @@ def test_noise_free_simulation_is_the_model_and_noise_has_its_scale(adapter):
 def test_a_truth_that_does_not_simulate_raises(adapter):
     with pytest.raises(SimulationError, match="isotropic void ratios"):
         adapter.simulate(_truth(sigma_e=1.0), np.random.default_rng(2))
+
+
+@pytest.mark.slow
+def test_one_triaxial_replicate_is_simulated_calibrated_and_written(tmp_path):
+    """The whole replicate path on a one-test programme with two free parameters."""
+    import xarray as xr
+
+    from bayesgran.study.replicate import read_replicate, replicate_path, run_replicate
+    from bayesgran.study.runner import configure
+
+    data = Path(__file__).resolve().parents[1] / "data" / "changhe_rockfill_triaxial.csv"
+    lines = data.read_text().splitlines()
+    header = [i for i, line in enumerate(lines) if not line.startswith("#")][0]
+    keep = lines[:header + 1] + [line for line in lines[header + 1:]
+                                 if line.startswith("D1200,")]
+    (tmp_path / "d1200.csv").write_text("\n".join(keep) + "\n")
+    scene_file = tmp_path / "tiny.toml"
+    scene_file.write_text(
+        '[scene]\nname = "tiny"\nkind = "triaxial"\n[data]\npath = "d1200.csv"\n'
+        '[triaxial]\nfree = ["G0", "H0"]\nfixed = { mu = 0.10, lam = 0.2, M = 1.59, '
+        'N = 2.05, e_cs_ref = 0.59, a = 1.0, b = 1055.0, m = 0.3, d0 = 1.5, n = 1.0 }\n'
+        '[priors]\nG0 = { dist = "LogNormal", mu = 5.99, sigma = 0.2 }\n'
+        'H0 = { dist = "LogNormal", mu = -1.05, sigma = 0.2 }\n'
+        'sigma_q = { dist = "LogNormal", mu = -3.91, sigma = 0.4 }\n'
+        'sigma_eps_v = { dist = "LogNormal", mu = -3.91, sigma = 0.4 }\n'
+        '[sampler]\ndraws = 30\ntune = 30\nchains = 1\ncores = 1\nrandom_seed = 4\n')
+    scene = load_scene(scene_file)
+    config = configure(scene, load_data(scene), 1, sbc_draws=29, out_dir=tmp_path / "study")
+    facts = run_replicate(config, 0)
+    assert facts["status"] == "ok", facts["error"]
+    rep = read_replicate(replicate_path(config.out_dir, 0))
+    assert list(rep["parameter"].values) == ["G0", "H0", "sigma_q", "sigma_eps_v"]
+    sim = xr.open_dataset(replicate_path(config.out_dir, 0), group="data", engine="netcdf4")
+    assert sim["q"].attrs["units"] == "kPa" and sim.sizes["test"] == 1
+    sim.close()

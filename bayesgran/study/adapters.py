@@ -190,7 +190,13 @@ class PsdAdapter:
                                                       "units": "mm"})})
 
 
-ADAPTERS: dict[str, Callable] = {"psd": PsdAdapter.from_scene}
+def _triaxial_adapter(scene, data):
+    """:class:`bayesgran.study.triaxial.TriaxialAdapter` (imports JAX, so only here)."""
+    from .triaxial import TriaxialAdapter
+    return TriaxialAdapter.from_scene(scene, data)
+
+
+ADAPTERS: dict[str, Callable] = {"psd": PsdAdapter.from_scene, "triaxial": _triaxial_adapter}
 """Scene kind -> ``factory(scene, data) -> adapter`` (see the module docstring). A
 factory whose adapter needs JAX imports its module inside the factory, so that a PSD
 study never loads JAX."""
