@@ -19,8 +19,9 @@ sampler's attrs: the MAP start, tuning and draws of every chain), wall time
 whole ``bayesgran run``, ``run_seconds``, and its sampling alone), and per parameter the
 truth, the median over replicates of the posterior mean and of the 90 % interval
 (equal-tailed: 5 % and 95 % quantiles, weighted for GrainLearning), and the coverage count
-of the 90 % interval with the two-sided exact binomial p-value against 0.9. The
-shipped data set (replicate 0) is also listed with each method's mean and interval.
+of the 90 % interval with the two-sided exact binomial p-value against 0.9, and the
+RMSE of the posterior mean against the median interval width. The shipped data set
+(replicate 0) is also listed with each method's mean and interval.
 
 Writes ``reports/bench/grainlearning_comparison.md`` and ``.json``.
 """
@@ -121,6 +122,8 @@ def summary(records: list[dict], names) -> dict:
             "median_mean": float(np.median([x["mean"] for x in p])),
             "median_q05": float(np.median([x["q05"] for x in p])),
             "median_q95": float(np.median([x["q95"] for x in p])),
+            "rmse": float(np.sqrt(np.mean([(x["mean"] - x["truth"]) ** 2 for x in p]))),
+            "median_width": float(np.median([x["q95"] - x["q05"] for x in p])),
             "covered": k, "n": n, "binom_p": float(binomtest(k, n, LEVEL).pvalue)}
     ev = [r["evaluations"] for r in records]
     wall = [r["wall_seconds"] for r in records]
@@ -175,6 +178,15 @@ def markdown(table: dict, names, rep0: dict) -> str:
         cells = [_interval(table[m]["parameters"][name], "median_") for m in methods]
         truth = table[methods[0]]["parameters"][name]["truth"]
         lines.append(f"| {name} | {truth:g} | " + " | ".join(cells) + " |")
+    lines += ["", "## Error of the posterior mean: RMSE over replicates / median width of the "
+              "90 % interval", "",
+              "(about 0.3 for calibrated Gaussian intervals: the error of the mean has the "
+              "posterior sd, 1/3.3 of the 90 % width)", "",
+              "| parameter | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+    for name in names:
+        cells = [f"{table[m]['parameters'][name]['rmse']:.3g} / "
+                 f"{table[m]['parameters'][name]['median_width']:.3g}" for m in methods]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     shown = [m for m in methods if m in rep0]
     lines += ["", "## The shipped data set (replicate 0): mean [90 % interval]", "",
               "| parameter | truth | " + " | ".join(shown) + " |",

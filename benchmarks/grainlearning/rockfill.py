@@ -50,10 +50,21 @@ def bayesgran_file() -> str:
 
 
 def replicate_paths(folder) -> tuple[Path, Path, Path]:
-    """Triaxial CSV, isotropic CSV and truth CSV of a replicate folder (or ``data/``)."""
+    """Triaxial CSV, isotropic CSV and truth CSV of a replicate folder: the one file each
+    of ``*triaxial*.csv`` (not ``*truth*``), ``*isotropic*.csv`` and ``*truth*.csv``
+    (``data/`` has two materials: there the rockfill ones)."""
     folder = Path(folder)
-    return (folder / f"{MATERIAL}_triaxial.csv", folder / f"{MATERIAL}_isotropic.csv",
-            folder / "triaxial_truth.csv")
+
+    def one(pattern: str, exclude: str = "") -> Path:
+        found = sorted(f for f in folder.glob(pattern) if not (exclude and exclude in f.name))
+        if len(found) > 1:
+            found = [f for f in found if MATERIAL in f.name or "truth" in pattern]
+        if len(found) != 1:
+            raise SystemExit(f"{folder}: expected one {pattern} file, found "
+                             f"{[f.name for f in found]}")
+        return found[0]
+
+    return one("*triaxial*.csv", "truth"), one("*isotropic*.csv"), one("*truth*.csv")
 
 
 def fingerprint(q, second, mask, iso_e, iso_mask) -> str:
