@@ -62,6 +62,7 @@ from .._math import pytensor_namespace
 from ..constitutive import model as cm
 from ..constitutive.adaptive import simulate_programme_adaptive
 from ..errors import DataError, SceneError, SimulationError
+from ..interrupt import stop_sampling
 from .priors import CONSTITUTIVE_PRIORS, make_prior
 from .triaxial_spec import NOISE, NUTS_SAMPLERS, TriaxialSpec
 
@@ -556,7 +557,8 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
                 potential = QuadPotentialFullAdapt(mode.size, mode, cov, 10)
             step = CountingNUTS(target_accept=sampler.target_accept, potential=potential)
             idata = pm.sample(step=step, cores=sampler.cores, mp_ctx="forkserver",
-                              initvals=starts, discard_tuned_samples=False, **common)
+                              initvals=starts, discard_tuned_samples=False,
+                              callback=stop_sampling, **common)
             chains_total = {k: int(idata.warmup_sample_stats[k].sum()
                                    + idata.sample_stats[k].sum())
                             for k in ("simulations", "simulation_failures")}
