@@ -17,10 +17,11 @@ curve: the Gaussian likelihood of bayesgran's noise model with one relative sd
 ``sqrt(sigma)`` shared by q, eps_v, u and e instead of four sds inferred from the data
 (the synthetic truth: 0.02 for q, eps_v and u; 0.002 / max e ~ 0.006 for e).
 
-Model. The forward part of ``bayesgran.inference.triaxial.make_simulator`` (adaptive
-Dormand-Prince 5(4), the scene's rtol / atol / max_steps, fixed mu, a, b) and the ICL in
-closed form, ``jax.lax.map`` over a batch of parameter sets (a ``vmap`` runs every set
-for as many steps as the slowest one: ~90 ms per set against ~1.5 ms, measured). A set
+Model. ``bayesgran.inference.triaxial.make_forward`` (the forward part of the simulator
+NUTS differentiates: adaptive Dormand-Prince 5(4), the scene's rtol / atol / max_steps,
+fixed mu, a, b) and the ICL in closed form, ``jax.lax.map`` over a batch of parameter
+sets (a ``vmap`` runs every set for as many steps as the slowest one: ~90 ms per set
+against ~1.5 ms, measured). A set
 whose simulation fails (status != 0: step limit, p <= 0, a drained limit point; or a
 non-finite output) gets :data:`FAILED` in every entry of its rows, so its likelihood is
 0 at every sigma GrainLearning reaches, as bayesgran's ``simulation_failed`` potential
@@ -175,14 +176,17 @@ def make_forward(rep: Replicate, batch: int):
     """``X (n, n_free) -> (rows (n, rows, steps), failed (n,))``: the model's curves in the
     layout of ``rep.obs``, unscaled (:meth:`Replicate.scaled` scales them), for every
     replicate of the same test programme; compiled once for batches of ``batch`` sets
-    (shorter batches are padded)."""
+    (shorter batches are padded). The triaxial curves are
+    ``bayesgran.inference.triaxial.make_forward`` (q in kPa, eps_v or u in kPa), the
+    isotropic void ratios the ICL in closed form."""
     import jax
     import jax.numpy as jnp
 
     from bayesgran.constitutive import model as cm
-    from bayesgran.constitutive.adaptive import simulate_programme_adaptive
+    from bayesgran.inference.triaxial import make_forward as triaxial_forward
 
     prog, spec = rep.prog, rep.spec
+    curves = triaxial_forward(prog, spec)
     base = jnp.asarray([spec.fixed.get(n, 0.0) for n in cm.PARAM_NAMES], dtype=jnp.float64)
     idx = np.array([cm.PARAM_NAMES.index(n) for n in spec.free_in_order])
     iso_p, _, iso_e_init = prog.iso_points()
@@ -191,21 +195,18 @@ def make_forward(rep: Replicate, batch: int):
     iso_cols = np.nonzero(prog.iso_mask.ravel())[0] if prog.iso_names else np.zeros(0, int)
 
     def one(x):
-        th = cm.Params(*base.at[idx].set(x))
-        r = simulate_programme_adaptive(th, prog.p0, prog.e_init, prog.axial_strain,
-                                        prog.drained, e1_eval=prog.e1, rtol=spec.rtol,
-                                        atol=spec.atol, max_steps=spec.max_steps)
-        y = jnp.stack([r.q, jnp.where(prog.drained[:, None], r.eps_v, r.u)])
+        y, status = curves(x)
         rows = jnp.zeros((2 * n_tests, width)).at[:, :n_points].set(
             y.reshape(2 * n_tests, n_points))
         if prog.iso_names:
+            th = cm.Params(*base.at[idx].set(x))
             e = cm.icl_void_ratio(iso_p, cm.icl_pressure(iso_e_init, th.N, th.lam, jnp),
                                   th.N, th.lam, jnp)
             iso = jnp.zeros(prog.iso_mask.size).at[iso_cols].set(e)
             iso = iso.reshape(prog.iso_mask.shape)
             rows = jnp.concatenate([rows, jnp.zeros((len(prog.iso_names), width))
                                     .at[:, :prog.iso_mask.shape[1]].set(iso)])
-        return rows, jnp.any(r.status != 0) | ~jnp.all(jnp.isfinite(rows))
+        return rows, jnp.any(status != 0) | ~jnp.all(jnp.isfinite(rows))
 
     run = jax.jit(lambda xs: jax.lax.map(one, xs))
 
