@@ -1,7 +1,7 @@
 """GrainLearning's iterative Bayesian filter on the synthetic rockfill programme.
 
     /work/venv-gl/bin/python benchmarks/grainlearning/run_gl.py [FOLDER ...]
-        [--triaxial CSV --isotropic CSV --truth CSV --name NAME] [--variant NAME]
+        [--triaxial CSV --isotropic CSV --truth CSV --name NAME] [--variant NAME] [--out DIR]
 
 Each FOLDER holds a replicate (``changhe_rockfill_triaxial.csv``,
 ``changhe_rockfill_isotropic.csv``, ``triaxial_truth.csv``: ``data/`` itself, or a folder
@@ -28,7 +28,8 @@ Gaussian mixture of at most 10 components (the NorSand triaxial tutorial), ``tie
 covariance, no slice sampling; the first iteration a Halton sequence over the box; the
 mixture's ``random_state`` ``--seed`` (2020). ``--variant`` picks one of ``VARIANTS``.
 
-Reported per replicate (``reports/bench/grainlearning/VARIANT/NAME.json``): model
+Reported per replicate (``reports/bench/grainlearning/VARIANT/NAME.json``, or
+``--out``/``NAME.json``; NAME the folder's name): model
 evaluations (one = one forward run of the whole programme; failed ones counted too),
 wall time of ``BayesianCalibration.run`` after JAX compilation (the compilation, with
 one batch run, reported separately) and the part of it spent in the model, the
@@ -192,9 +193,11 @@ def main(argv=None) -> None:
     parser.add_argument("--variant", choices=VARIANTS, default="main",
                         help="settings (default main)")
     parser.add_argument("--seed", type=int, default=2020, help="the mixture's random_state")
+    parser.add_argument("--out", help="folder of the JSONs (default "
+                        "reports/bench/grainlearning/VARIANT)")
     args = parser.parse_args(argv)
     settings = {**SETTINGS, **VARIANTS[args.variant]}
-    out_dir = OUT_DIR / args.variant
+    out_dir = Path(args.out) if args.out else OUT_DIR / args.variant
     reps = replicates(args)
     start = time.perf_counter()
     forward = rockfill.make_forward(reps[0], settings["num_samples"])
@@ -215,7 +218,7 @@ def main(argv=None) -> None:
         print(f"{rep.name}: {record['evaluations']} evaluations, {record['iterations']} "
               f"iterations ({record['stopped_by']}), {record['wall_seconds']:.1f} s, "
               f"coverage {cover}/{N_FREE}, ESS {record['ess_final']:.0f} -> "
-              f"{path.relative_to(rockfill.REPO)}")
+              f"{path}")
 
 
 def _same_design(a, b) -> bool:
