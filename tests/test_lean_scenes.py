@@ -4,10 +4,11 @@ Each command runs in a fresh interpreter (``bayesgran.cli.main`` called by a sma
 driver), which then reports the heavy modules in ``sys.modules``: validating a PSD,
 Weibull, breakage-matrix or Markov scene loads none of JAX, its samplers, Dask or the
 constitutive code; a triaxial scene does load JAX (so the check can fail). A PSD run
-loads no JAX and no constitutive code either. It does load ``dask`` and ``dask.array``,
-not through bayesgran: xarray imports them whenever Dask is installed, as soon as it
-builds a variable from an array (``xarray.namedarray.pycompat.array_type``), so a run
-is checked for ``distributed`` (the scheduler package bayesgran's studies use) only.
+loads no JAX and no constitutive code either. Where Dask is installed (the ``recover``
+and ``test`` extras) a run does load ``dask``, ``dask.array`` and ``distributed``, but
+not through bayesgran: xarray imports them as soon as it builds a variable from an
+array (``xarray.namedarray.pycompat.array_type``) and when ``to_netcdf`` asks for the
+scheduler. So the run is also made with Dask unimportable, and must still succeed.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ DRIVER = f"""
 import json, sys
 from bayesgran.cli import main
 code = main(sys.argv[1:])
-print(json.dumps({{"code": code, "loaded": [m for m in {HEAVY!r} if m in sys.modules]}}))
+print(json.dumps({{"code": code,
+                  "loaded": [m for m in {HEAVY!r} if sys.modules.get(m) is not None]}}))
 """
 TINY = f"""
 [data]
@@ -44,9 +46,15 @@ random_seed = 6
 """
 
 
-def _loaded(*argv: str, cwd: Path) -> list[str]:
+BLOCK_DASK = """
+import sys
+sys.modules.update(dask=None, distributed=None)   # import fails, find_spec gives None
+"""
+
+
+def _loaded(*argv: str, cwd: Path, driver: str = DRIVER) -> list[str]:
     """Run ``bayesgran <argv>`` in a new interpreter; the heavy modules it loaded."""
-    done = subprocess.run([sys.executable, "-c", DRIVER, *argv], cwd=cwd, capture_output=True,
+    done = subprocess.run([sys.executable, "-c", driver, *argv], cwd=cwd, capture_output=True,
                           text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     report = json.loads(done.stdout.strip().splitlines()[-1])
@@ -71,12 +79,14 @@ def test_psd_run_loads_no_jax_and_no_constitutive_code(psd_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="xarray's Dataset.to_netcdf asks Dask for its "
-                   "scheduler (backends.locks.get_dask_scheduler), which imports "
-                   "dask.distributed whenever it is installed; to be fixed in "
-                   "bayesgran.inference.store.write_netcdf")
-def test_psd_run_loads_no_dask_distributed(psd_run):
-    assert "distributed" not in psd_run
+def test_psd_run_needs_no_dask(tmp_path):
+    """With Dask unimportable (an install without the ``recover`` extra), a PSD run
+    still samples, writes and reports: only xarray's optional probing loads it."""
+    (tmp_path / "tiny.toml").write_text(TINY, encoding="utf-8")
+    loaded = _loaded("run", "tiny.toml", "--out", "out", "--quiet", cwd=tmp_path,
+                     driver=BLOCK_DASK + DRIVER)
+    assert [m for m in loaded if m in DASK] == []
+    assert (tmp_path / "out" / "posterior.nc").is_file()
 
 
 @pytest.mark.parametrize("scene", ["demo", "weibull_silica_sand", "breakage_matrix_ch4",
