@@ -2,6 +2,7 @@
 
     /work/venv-gl/bin/python benchmarks/grainlearning/run_gl.py [FOLDER ...]
         [--triaxial CSV --isotropic CSV --truth CSV --name NAME] [--variant NAME] [--out DIR]
+        [--box-scene TOML]
 
 Each FOLDER holds a replicate (``changhe_rockfill_triaxial.csv``,
 ``changhe_rockfill_isotropic.csv``, ``triaxial_truth.csv``: ``data/`` itself, or a folder
@@ -16,7 +17,9 @@ data layout and the likelihood as described in ``rockfill.py``. GrainLearning's 
 central 99 % interval of each parameter's bayesgran prior (the scene's N prior, the rest
 ``CONSTITUTIVE_PRIORS``), sampled in ln(theta) (all 9 are positive; the priors are
 log-normal or nearly so, and the box spans up to 2 decades: in theta itself the filter
-settled on a wrong mode, variant ``tutorial_linear``).
+settled on a wrong mode, variant ``tutorial_linear``). ``--box-scene`` takes the priors
+(and the fixed parameters and tolerances) from another scene, e.g. the recovery study's
+``models/recover_rockfill_triaxial.toml``.
 
 Settings (``SETTINGS``; GrainLearning's documentation and tutorials): ``num_samples`` =
 int(10 d ln d) = 197 per iteration for d = 9 (the docs recommend 5-10 d ln d); stop when
@@ -177,9 +180,10 @@ def calibrate(rep, forward, settings: dict, seed: int) -> dict:
 def replicates(args) -> list:
     """The replicates named on the command line, loaded."""
     if args.triaxial:
-        return [rockfill.load_replicate(args.name, args.triaxial, args.isotropic, args.truth)]
+        return [rockfill.load_replicate(args.name, args.triaxial, args.isotropic, args.truth,
+                                        args.box_scene)]
     folders = args.folders or sorted((OUT_DIR / "data").glob("rep*"))
-    return [rockfill.load_replicate(Path(f).name, *rockfill.replicate_paths(f))
+    return [rockfill.load_replicate(Path(f).name, *rockfill.replicate_paths(f), args.box_scene)
             for f in folders]
 
 
@@ -195,8 +199,12 @@ def main(argv=None) -> None:
     parser.add_argument("--seed", type=int, default=2020, help="the mixture's random_state")
     parser.add_argument("--out", help="folder of the JSONs (default "
                         "reports/bench/grainlearning/VARIANT)")
+    parser.add_argument("--box-scene", default=str(rockfill.SCENE),
+                        help="scene whose priors give the box (default "
+                             "models/rockfill_triaxial.toml)")
     args = parser.parse_args(argv)
-    settings = {**SETTINGS, **VARIANTS[args.variant]}
+    settings = {**SETTINGS, **VARIANTS[args.variant],
+                "bounds": f"central 99 % of the bayesgran priors of {Path(args.box_scene).name}"}
     out_dir = Path(args.out) if args.out else OUT_DIR / args.variant
     reps = replicates(args)
     start = time.perf_counter()
