@@ -124,11 +124,13 @@ def _sample(scene, curves, sampler):
         if interrupted() is None:
             raise
         return None
+    stats = idata.sample_stats
     idata.posterior.attrs.update({
         "scene": scene.name, "scene_file": str(scene.path), "data_file": str(scene.data_path),
         "run_seconds": round(time.perf_counter() - start, 1), "bayesgran_version": __version__,
-        "divergences": int(idata.sample_stats["diverging"].sum()),
-        "draws_planned": sampler.draws, "chains_planned": sampler.chains})
+        "draws_planned": sampler.draws, "chains_planned": sampler.chains,
+        # SMC has no divergences (no sample_stats.diverging)
+        **({"divergences": int(stats["diverging"].sum())} if "diverging" in stats else {})})
     return idata
 
 

@@ -113,3 +113,19 @@ def test_smc_comparison_table_of_a_tiny_scene(tmp_path):
     html = build_report(back, tmp_path / "report").read_text(encoding="utf-8")
     assert "log_bayes_factor" in html and "sequential Monte Carlo" in html
     assert "pareto_k_max" in html
+
+
+@pytest.mark.slow
+def test_smc_scene_runs_from_the_command_line(tmp_path):
+    """``bayesgran run`` of an SMC scene (no sample_stats.diverging) writes and reports."""
+    from bayesgran.cli import main
+    from bayesgran.inference.store import read_netcdf
+
+    path = tmp_path / "tiny.toml"
+    path.write_text(SCENE.replace("chains = 2", "chains = 1"), encoding="utf-8")
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    idata = read_netcdf(tmp_path / "out" / "posterior.nc")
+    assert "divergences" not in idata.posterior.attrs
+    assert "log_marginal_likelihood" in idata.sample_stats
+    assert "log_evidence" in idata.model_comparison
+    assert (tmp_path / "out" / "report.html").is_file()
