@@ -67,9 +67,11 @@ from .priors import CONSTITUTIVE_PRIORS, make_prior
 from .triaxial_spec import NOISE, NUTS_SAMPLERS, TriaxialSpec
 
 __all__ = ["NOISE", "NUTS_SAMPLERS", "CountingNUTS", "Programme", "ProgrammeOp", "TriaxialSpec",
-           "build_triaxial_model", "calibrate_triaxial", "failure_counts", "identification",
+           "add_triaxial_results", "build_triaxial_model", "calibrate_triaxial", "contraction",
+           "failure_counts", "fisher_groups", "identification",
            "isotropic_fit", "laplace_start", "make_forward", "make_simulator", "predict_paths",
-           "programme", "read_truth", "sample_triaxial"]
+           "posterior_mean", "programme", "read_truth", "sample_triaxial", "triaxial_block",
+           "triaxial_coords"]
 
 @dataclass(frozen=True, eq=False)
 class Programme:
@@ -166,34 +168,42 @@ def _full_theta(x, spec: TriaxialSpec):
     return cm.Params(*base.at[idx].set(x))
 
 
-def make_forward(prog: Programme, spec: TriaxialSpec):
+def make_forward(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
     """The JAX function ``x -> (y, status)`` of the free parameters ``x`` (no gradient).
 
     ``y`` (2, tests, points): q (kPa) and the second channel (eps_v, or u in kPa) at
-    the recorded axial strains, by the adaptive scheme of ``spec``; ``status``
-    (tests,): 0 for a finished simulation (see :mod:`bayesgran.constitutive.adaptive`).
+    the recorded axial strains, by the adaptive scheme of ``spec``; with ``b_lambda``,
+    (3, tests, points) with the breakage index B_lambda (T8.15, -) as third channel
+    (for likelihoods of the PSD after a test, :mod:`bayesgran.inference.joint`).
+    ``status`` (tests,): 0 for a finished simulation (see
+    :mod:`bayesgran.constitutive.adaptive`).
     """
     p0, e_init = jnp.asarray(prog.p0), jnp.asarray(prog.e_init)
     strain, drained = jnp.asarray(prog.axial_strain), jnp.asarray(prog.drained)
     e1 = jnp.asarray(prog.e1)
 
     def forward(x):
-        r = simulate_programme_adaptive(_full_theta(x, spec), p0, e_init, strain, drained,
+        theta = _full_theta(x, spec)
+        r = simulate_programme_adaptive(theta, p0, e_init, strain, drained,
                                         e1_eval=e1, rtol=spec.rtol, atol=spec.atol,
                                         max_steps=spec.max_steps)
-        return jnp.stack([r.q, jnp.where(drained[:, None], r.eps_v, r.u)]), r.status
+        channels = [r.q, jnp.where(drained[:, None], r.eps_v, r.u)]
+        if b_lambda:
+            channels.append(cm.breakage_index(r.w_p, theta.b, jnp))
+        return jnp.stack(channels), r.status
 
     return forward
 
 
-def make_simulator(prog: Programme, spec: TriaxialSpec):
+def make_simulator(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
     """The JAX function ``x -> (y, failed, J)`` of the free parameters ``x``.
 
-    ``y`` as in :func:`make_forward`; ``failed``: number of tests whose simulation
-    failed (float); ``J`` = dy/dx (2, tests, points, n_free), 0 where the simulation
-    failed. A ``jax.custom_vjp`` whose backward pass is ``J^T g`` (forward-mode inside).
+    ``y`` as in :func:`make_forward` (``b_lambda``: the third channel B_lambda);
+    ``failed``: number of tests whose simulation failed (float); ``J`` = dy/dx
+    (channels, tests, points, n_free), 0 where the simulation failed. A
+    ``jax.custom_vjp`` whose backward pass is ``J^T g`` (forward-mode inside).
     """
-    forward = make_forward(prog, spec)
+    forward = make_forward(prog, spec, b_lambda)
 
     def outputs(x):
         y, status = forward(x)
@@ -238,16 +248,17 @@ def failure_counts() -> dict[str, int]:
 class ProgrammeOp(Op):
     """PyTensor Op: free parameters -> (y, failed, J) of :func:`make_simulator`.
 
-    Pickled (to the chain processes) as its programme and spec, rebuilt on arrival.
+    ``b_lambda``: y has the third channel B_lambda. Pickled (to the chain processes)
+    as its programme and spec, rebuilt on arrival.
     """
 
-    __props__ = ("key",)
+    __props__ = ("key", "b_lambda")
 
-    def __init__(self, prog: Programme, spec: TriaxialSpec, key: int):
-        self.prog, self.spec, self.key = prog, spec, key
-        self.simulate = make_simulator(prog, spec)
+    def __init__(self, prog: Programme, spec: TriaxialSpec, key: int, b_lambda: bool = False):
+        self.prog, self.spec, self.key, self.b_lambda = prog, spec, key, b_lambda
+        self.simulate = make_simulator(prog, spec, b_lambda)
         self.jitted = jax.jit(self.simulate)
-        self.out_shape = (2,) + prog.mask.shape
+        self.out_shape = (3 if b_lambda else 2,) + prog.mask.shape
         self.n_free = len(spec.free_in_order)
 
     def make_node(self, x):
@@ -278,7 +289,7 @@ class ProgrammeOp(Op):
         return [[True, False, False]]  # y depends on x; failed and J carry no gradient
 
     def __reduce__(self):  # pickled to the chain processes: rebuild from the function
-        return (ProgrammeOp, (self.prog, self.spec, self.key))
+        return (ProgrammeOp, (self.prog, self.spec, self.key, self.b_lambda))
 
 
 try:  # numpyro (through pm.sample) translates the graph to JAX
@@ -310,34 +321,52 @@ def _priors(spec: TriaxialSpec) -> dict[str, dict]:
     return priors
 
 
-def build_triaxial_model(prog: Programme, spec: TriaxialSpec, source=None):
-    """The PyMC model of a programme (see the module docstring for its parts)."""
+def triaxial_coords(prog: Programme, spec: TriaxialSpec) -> dict[str, list]:
+    """The model coordinates of the triaxial block: ``parameter`` and ``test``."""
+    return {"parameter": list(spec.free_in_order), "test": list(prog.names)}
+
+
+def triaxial_block(prog: Programme, spec: TriaxialSpec, source=None, b_lambda: bool = False):
+    """Add the triaxial likelihood of a programme to the current PyMC model.
+
+    The priors of the free parameters, the ``simulation_failed`` potential, ``q_obs``,
+    ``eps_v_obs`` / ``u_obs`` and, with isotropic tests, ``e_obs`` (see the module
+    docstring). Called inside a model with :func:`triaxial_coords`. Returns
+    ``(theta, y)``: the free parameters by name and the simulated channels ``y``
+    (2 or, with ``b_lambda``, 3 channels x tests x points, see :func:`make_forward`),
+    for other blocks sharing the parameters or the simulation.
+    """
     spec.check(source)
     priors = _priors(spec)
     free = spec.free_in_order
     mask = prog.mask
     drained = np.broadcast_to(prog.drained[:, None], mask.shape)
-    coords = {"parameter": list(free), "test": list(prog.names)}
-    op = ProgrammeOp(prog, spec, key=id(prog))
-    with pm.Model(coords=coords) as model:
-        theta = {name: make_prior(name, priors[name], None, source) for name in free}
-        x = pt.stack([theta[n] for n in free])
-        y, failed, _ = op(x)
-        pm.Potential("simulation_failed",
-                     pt.switch(pt.gt(failed, 0.0), np.float64(-np.inf), np.float64(0.0)))
-        sel_v, sel_u = mask & drained, mask & ~drained
-        rows = np.nonzero(mask)[0]
-        sigma_q = make_prior("sigma_q", priors["sigma_q"], None, source)
-        pm.Normal("q_obs", mu=y[0][mask], sigma=sigma_q * prog.scale_q[rows],
-                  observed=prog.q[mask])
-        for sel, channel in ((sel_v, "eps_v"), (sel_u, "u")):
-            if sel.any():
-                sd = make_prior(NOISE[channel], priors[NOISE[channel]], None, source)
-                pm.Normal(f"{channel}_obs", mu=y[1][sel],
-                          sigma=sd * prog.scale_second[np.nonzero(sel)[0]],
-                          observed=prog.second[sel])
-        if prog.iso_names:
-            _isotropic_term(prog, theta, spec, priors, source)
+    op = ProgrammeOp(prog, spec, key=id(prog), b_lambda=b_lambda)
+    theta = {name: make_prior(name, priors[name], None, source) for name in free}
+    x = pt.stack([theta[n] for n in free])
+    y, failed, _ = op(x)
+    pm.Potential("simulation_failed",
+                 pt.switch(pt.gt(failed, 0.0), np.float64(-np.inf), np.float64(0.0)))
+    sel_v, sel_u = mask & drained, mask & ~drained
+    rows = np.nonzero(mask)[0]
+    sigma_q = make_prior("sigma_q", priors["sigma_q"], None, source)
+    pm.Normal("q_obs", mu=y[0][mask], sigma=sigma_q * prog.scale_q[rows],
+              observed=prog.q[mask])
+    for sel, channel in ((sel_v, "eps_v"), (sel_u, "u")):
+        if sel.any():
+            sd = make_prior(NOISE[channel], priors[NOISE[channel]], None, source)
+            pm.Normal(f"{channel}_obs", mu=y[1][sel],
+                      sigma=sd * prog.scale_second[np.nonzero(sel)[0]],
+                      observed=prog.second[sel])
+    if prog.iso_names:
+        _isotropic_term(prog, theta, spec, priors, source)
+    return theta, y
+
+
+def build_triaxial_model(prog: Programme, spec: TriaxialSpec, source=None):
+    """The PyMC model of a programme (see the module docstring for its parts)."""
+    with pm.Model(coords=triaxial_coords(prog, spec)) as model:
+        triaxial_block(prog, spec, source)
     return model
 
 
@@ -604,8 +633,11 @@ def _drop_warmup(idata):
 
 # --- posterior predictive paths --------------------------------------------------------
 
-def _thinned(posterior, n_draws: int):
-    stacked = posterior.stack(sample=("chain", "draw"))
+def _thinned(posterior, n_draws: int, dim: str = "sample"):
+    """About ``n_draws`` evenly spaced draws, chain x draw stacked on ``dim``. Variables
+    already on a dim ``dim`` (the sieve curves of a joint model) are left out."""
+    posterior = posterior[[v for v in posterior.data_vars if dim not in posterior[v].dims]]
+    stacked = posterior.stack({dim: ("chain", "draw")})
     step = max(1, stacked.sizes["sample"] // n_draws)
     return stacked.isel(sample=slice(None, None, step))
 
@@ -740,29 +772,40 @@ def calibrate_triaxial(tests, isotropic, spec: TriaxialSpec, sampler,
     prog = programme(tests, isotropic)
     model = build_triaxial_model(prog, spec, source)
     idata = sample_triaxial(model, sampler, nuts_sampler, isotropic_fit(prog, spec))
-    names = [*spec.free_in_order, *(v for v in ("sigma_q", "sigma_eps_v", "sigma_u", "sigma_e")
-                                    if v in model.named_vars)]
+    add_triaxial_results(idata, model, prog, spec, sampler.random_seed, predictive_draws,
+                         truth)
+    idata.posterior.attrs["identification"] = json.dumps(identification(idata, prog, spec))
+    return idata
+
+
+def add_triaxial_results(idata, model, prog: Programme, spec: TriaxialSpec, random_seed: int,
+                         predictive_draws: int = 200,
+                         truth: Mapping[str, float] | None = None) -> None:
+    """Add to a sampled ``idata`` the ``prior``, ``predictions`` and ``constant_data``
+    groups and the posterior attrs of :func:`calibrate_triaxial` (but ``identification``),
+    in place; ``model`` is the sampled model (the triaxial block of a joint one too)."""
+    import json
     import warnings
 
+    names = [*spec.free_in_order, *(v for v in ("sigma_q", "sigma_eps_v", "sigma_u", "sigma_e")
+                                    if v in model.named_vars)]
     with model, warnings.catch_warnings():
         # "The effect of Potentials ... is ignored": wanted here, the contraction is
         # against the priors as written (simulation_failed is the only potential)
         warnings.filterwarnings("ignore", "The effect of Potentials", UserWarning)
         prior = pm.sample_prior_predictive(draws=2000, var_names=names,
-                                           random_seed=sampler.random_seed)
+                                           random_seed=random_seed)
     idata.extend(prior)
     pred = predict_paths(idata, prog, spec, n_draws=predictive_draws)
     pred = pred.rename_dims(sample="draw")
     pred = pred.assign({k: pred[k].expand_dims(chain=1) for k in pred.data_vars
                         if "draw" in pred[k].dims})
     idata.add_groups(predictions=pred, constant_data=_constant_data(prog))
-    idata.posterior.attrs["identification"] = json.dumps(identification(idata, prog, spec))
     idata.posterior.attrs.update(
         scene_kind="triaxial", fixed=json.dumps(dict(spec.fixed)),
         free=json.dumps(list(spec.free_in_order)), rtol=spec.rtol, atol=spec.atol,
         max_steps=spec.max_steps, scheme="adaptive Dormand-Prince 5(4)",
         truth=json.dumps(dict(truth)) if truth else "")
-    return idata
 
 
 # --- which tests identify which parameter ---------------------------------------------
@@ -782,11 +825,25 @@ def identification(idata, prog: Programme, spec: TriaxialSpec) -> dict:
     Returns a JSON-able dict: ``parameters``, ``groups``, ``contraction`` (groups x
     parameters) and ``posterior_log_contraction``.
     """
-    post = idata.posterior
-    free = list(spec.free_in_order)
-    x = np.array([float(post[n].mean()) for n in free])
+    x = posterior_mean(idata, spec)
     _, _, jac = (np.asarray(a) for a in jax.jit(make_simulator(prog, spec))(x))
-    jac_log = jac * x                                           # d y / d ln theta
+    return contraction(idata, spec, fisher_groups(idata, prog, spec, x, jac))
+
+
+def posterior_mean(idata, spec: TriaxialSpec) -> np.ndarray:
+    """The posterior mean of the free parameters, in :attr:`TriaxialSpec.free_in_order`."""
+    return np.array([float(idata.posterior[n].mean()) for n in spec.free_in_order])
+
+
+def fisher_groups(idata, prog: Programme, spec: TriaxialSpec, x: np.ndarray,
+                  jac: np.ndarray) -> dict[str, np.ndarray]:
+    """Fisher information in log parameters of each test group of :func:`identification`.
+
+    ``x``: the free parameters, ``jac``: the simulator's Jacobian there (its first two
+    channels are used). Returns group name -> (n_free, n_free), "all" last.
+    """
+    post = idata.posterior
+    jac_log = jac[:2] * x                                       # d y / d ln theta
     sd_second = np.where(prog.drained, _mean(post, "sigma_eps_v"), _mean(post, "sigma_u"))
     sd = np.stack([np.broadcast_to((_mean(post, "sigma_q") * prog.scale_q)[:, None],
                                    prog.mask.shape),
@@ -796,18 +853,25 @@ def identification(idata, prog: Programme, spec: TriaxialSpec) -> dict:
     groups = {name: fisher[i] for i, name in enumerate(prog.names)}
     groups["all drained"] = fisher[prog.drained].sum(axis=0)
     groups["all undrained"] = fisher[~prog.drained].sum(axis=0)
-    iso = _isotropic_fisher(prog, spec, post, free, x)
+    iso = _isotropic_fisher(prog, spec, post, list(spec.free_in_order), x)
     if iso is not None:
         groups["isotropic"] = iso
     groups["all"] = fisher.sum(axis=0) + (0.0 if iso is None else iso)
+    return groups
+
+
+def contraction(idata, spec: TriaxialSpec, groups: Mapping[str, np.ndarray]) -> dict:
+    """The JSON-able contraction table of :func:`identification` for Fisher ``groups``."""
+    post = idata.posterior
+    free = list(spec.free_in_order)
     prior_var = np.array([np.var(np.log(idata.prior[n].values)) for n in free])
-    contraction = {}
+    table = {}
     for name, f in groups.items():
         cov = np.linalg.inv(np.diag(1.0 / prior_var) + f)
-        contraction[name] = (1.0 - np.diag(cov) / prior_var).tolist()
+        table[name] = (1.0 - np.diag(cov) / prior_var).tolist()
     post_var = np.array([np.var(np.log(post[n].values)) for n in free])
     return {"parameters": free, "groups": list(groups), "at": "posterior mean",
-            "contraction": [contraction[g] for g in groups],
+            "contraction": [table[g] for g in groups],
             "posterior_log_contraction": (1.0 - post_var / prior_var).tolist()}
 
 
