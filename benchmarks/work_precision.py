@@ -14,8 +14,8 @@ Parameter sets and paths:
   ``CONSTITUTIVE_PRIORS`` with N overridden by the rockfill scene's prior
   LogNormal(ln 2, 0.5), fixed seed (:data:`PRIOR_SEED`); each a programme of a drained
   and an undrained test at p0 = 400 and 4000 kPa (4 tests), e_init = 0.35, e1 to 25 %;
-* "extremes": the 12 cases of the extreme-case matrix of
-  ``tests/test_constitutive_extremes.py`` (copied here as :data:`EXTREME_CASES`: Psi0
+* "extremes": the 12 cases of the extreme-case matrix
+  (:data:`bayesgran.constitutive.cases.EXTREME_CASES`, shared with the tests: Psi0
   -0.4 .. +0.4, 50 kPa and 70 MPa, dense drained through the peak, loose undrained
   toward liquefaction), one test each, e1 to 30 %.
 
@@ -91,6 +91,7 @@ from scipy.integrate import solve_ivp
 
 from bayesgran.constitutive import model as cm
 from bayesgran.constitutive.adaptive import simulate_programme_adaptive
+from bayesgran.constitutive.cases import EXTREME_AXIAL_STRAIN, EXTREME_CASES
 from bayesgran.constitutive.paths import simulate_programme
 from bayesgran.constitutive.reference import reference_triaxial
 from bayesgran.inference.priors import CONSTITUTIVE_PRIORS, draw_prior
@@ -125,26 +126,6 @@ DRAW_DRAINED = [True, True, False, False]
 PRIOR_SPEC = {**CONSTITUTIVE_PRIORS,
               "N": {"dist": "LogNormal", "mu": math.log(2.0), "sigma": 0.5}}
 """The default constitutive priors with the rockfill scene's prior of N."""
-
-_CH, _CA = cm.CHANGHE_ROCKFILL, cm.CAMBRIA_SAND
-EXTREME_AXIAL_STRAIN = 0.30
-EXTREME_CASES = [
-    # (id, params, p0 kPa, e_init, drained, kind), as in tests/test_constitutive_extremes.py
-    ("changhe-dense-drained-50kPa", _CH, 50.0, 0.20, True, "softening"),
-    ("changhe-dense-drained-50kPa-psi-0.2", _CH, 50.0, 0.38, True, "softening"),
-    ("cambria-dense-drained-50kPa", _CA, 50.0, 0.22, True, "softening"),
-    ("changhe-dense-undrained-50kPa", _CH, 50.0, 0.20, False, "dilative"),
-    ("changhe-loose-undrained-50kPa", _CH, 50.0, 1.00, False, "liquefaction"),
-    ("cambria-loose-undrained-50kPa-psi0.2", _CA, 50.0, 0.80, False, "liquefaction"),
-    ("cambria-loose-undrained-50kPa-psi0.4", _CA, 50.0, 0.98, False, "liquefaction"),
-    ("cambria-loose-drained-50kPa", _CA, 50.0, 0.98, True, "contractive"),
-    ("changhe-dense-drained-70MPa", _CH, 7.0e4, 0.10, True, "dense"),
-    ("changhe-loose-undrained-70MPa", _CH, 7.0e4, 1.00, False, "liquefaction"),
-    ("cambria-dense-drained-70MPa", _CA, 7.0e4, 0.10, True, "dense"),
-    ("cambria-loose-undrained-70MPa", _CA, 7.0e4, 1.20, False, "liquefaction"),
-]
-"""The extreme-case matrix (12 cases); the test file keeps its own copy with the
-intended Psi0 ranges."""
 
 KEYS = ("q", "eps_v", "u")
 
@@ -565,7 +546,7 @@ def draw_members(n):
 
 def extreme_members():
     return [_member(cid, th, e_init, EXTREME_AXIAL_STRAIN, [p0], [drained])
-            for cid, th, p0, e_init, drained, _ in EXTREME_CASES]
+            for cid, th, p0, e_init, drained, _, _ in EXTREME_CASES]
 
 
 def run(quick: bool):

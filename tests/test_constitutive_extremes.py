@@ -28,40 +28,20 @@ import numpy as np
 import pytest
 
 from bayesgran.constitutive import model as cm
+from bayesgran.constitutive.cases import EXTREME_AXIAL_STRAIN, EXTREME_CASES
 from bayesgran.constitutive.reference import reference_triaxial
 
 jax = pytest.importorskip("jax")
 paths = pytest.importorskip("bayesgran.constitutive.paths")
 ad = pytest.importorskip("bayesgran.constitutive.adaptive")
 
-CH, CA = cm.CHANGHE_ROCKFILL, cm.CAMBRIA_SAND
 N_STEPS = 2000
 N_OUT = 101
-AXIAL_STRAIN = 0.30
+AXIAL_STRAIN = EXTREME_AXIAL_STRAIN
 ADAPTIVE_RTOL, ADAPTIVE_ATOL, MAX_STEPS = 1e-8, 1e-10, 20000
 Q_END_RTOL = 1e-4
 
-# (id, params, p0 kPa, e_init, drained, (Psi0 lo, Psi0 hi), kind)
-#   kind "softening": dense drained, the peak must be passed (when status == 0);
-#   kind "liquefaction": loose undrained, p must fall (p -> 0 at 50 kPa);
-#   kind "dilative" / "contractive": dense undrained (p rises) / loose drained.
-CASES = [
-    ("changhe-dense-drained-50kPa", CH, 50.0, 0.20, True, (-0.40, -0.35), "softening"),
-    ("changhe-dense-drained-50kPa-psi-0.2", CH, 50.0, 0.38, True, (-0.25, -0.15),
-     "softening"),
-    ("cambria-dense-drained-50kPa", CA, 50.0, 0.22, True, (-0.40, -0.30), "softening"),
-    ("changhe-dense-undrained-50kPa", CH, 50.0, 0.20, False, (-0.40, -0.35), "dilative"),
-    ("changhe-loose-undrained-50kPa", CH, 50.0, 1.00, False, (0.20, 0.30), "liquefaction"),
-    ("cambria-loose-undrained-50kPa-psi0.2", CA, 50.0, 0.80, False, (0.18, 0.25),
-     "liquefaction"),
-    ("cambria-loose-undrained-50kPa-psi0.4", CA, 50.0, 0.98, False, (0.35, 0.40),
-     "liquefaction"),
-    ("cambria-loose-drained-50kPa", CA, 50.0, 0.98, True, (0.35, 0.40), "contractive"),
-    ("changhe-dense-drained-70MPa", CH, 7.0e4, 0.10, True, (-0.15, -0.10), "dense"),
-    ("changhe-loose-undrained-70MPa", CH, 7.0e4, 1.00, False, (0.005, 0.02), "liquefaction"),
-    ("cambria-dense-drained-70MPa", CA, 7.0e4, 0.10, True, (-0.15, -0.10), "dense"),
-    ("cambria-loose-undrained-70MPa", CA, 7.0e4, 1.20, False, (0.10, 0.15), "liquefaction"),
-]
+CASES = EXTREME_CASES
 CASE_IDS = [c[0] for c in CASES]
 SCHEMES = (*paths.SCHEMES, "adaptive")
 
@@ -105,7 +85,7 @@ def run_case(case_id, scheme):
 
 
 def test_cambria_parameters_are_the_stiff_ones():
-    assert CA.N == 96800.0 and CA.lam == 1.12
+    assert cm.CAMBRIA_SAND.N == 96800.0 and cm.CAMBRIA_SAND.lam == 1.12
 
 
 def test_matrix_covers_psi_range():
