@@ -7,6 +7,7 @@ Tiny sampler settings (the numbers are not meant to be good, only the machinery)
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import signal
 import subprocess
@@ -57,6 +58,7 @@ def test_small_study_on_two_local_workers(tmp_path):
     assert sorted(p.name for p in (tmp_path / "study" / "replicates").iterdir()) == [
         f"rep_{i:05d}.nc" for i in range(4)]
     assert sum("ok" in line for line in lines) == 4
+    assert [s["replicates"] for s in json.loads(study.attrs["sessions"])] == [4]
     assert study.attrs["result_kind"] == "recovery_study" and study.attrs["n_ok"] == 4
     assert list(study["parameter"].values) == ["lambda_p", "kappa_p", "concentration"]
     np.testing.assert_array_equal(study["truth"].values, _seeded_truths(config))
@@ -127,7 +129,9 @@ def test_killed_study_resumes_without_touching_finished_replicates(tmp_path):
     assert sorted(p.name for p in reps.iterdir()) == [f"rep_{i:05d}.nc" for i in range(n)]
     study = read_study(out / "study.nc")
     assert study.attrs["n_replicates"] == n and study.attrs["n_ok"] == n
-    assert study.attrs["session_replicates"] == n - len(finished)
+    # the killed session never finished, so only the resumed one is recorded
+    assert [s["replicates"] for s in json.loads(study.attrs["sessions"])] == [
+        n - len(finished)]
     scene = load_scene(SCENE)
     config = configure(scene, load_data(scene), n, base_seed=5,
                        sampler={"draws": 60, "tune": 60, "chains": 2}, sbc_draws=19,

@@ -133,7 +133,7 @@ def _recovery_figure(study: xr.Dataset) -> Figure:
 
 def _parameter_table(study: xr.Dataset) -> str:
     header = ["parameter", "units", "coverage 50 %", "p", "coverage 90 %", "p",
-              "SBC chi2", "SBC p", "contraction", "bias", "prior sd"]
+              "SBC chi2", "SBC p", "contraction mean (median)", "bias", "prior sd"]
     rows = []
     for name in study["parameter"].values:
         s = study.sel(parameter=name)
@@ -147,7 +147,8 @@ def _parameter_table(study: xr.Dataset) -> str:
                     cell(num(p), "flag" if p < _FLAG_P else "")]
         p = float(s["sbc_pvalue"])
         row += [cell(num(float(s["sbc_chi2"]))), cell(num(p), "flag" if p < _FLAG_P else ""),
-                cell(num(float(s["contraction_mean"]))),
+                cell(f"{num(float(s['contraction_mean']))} "
+                     f"({num(float(s['contraction_median']))})"),
                 cell(f"{num(float(s['bias']))} &plusmn; {num(float(s['bias_se']))}"),
                 cell(num(math.sqrt(float(s["prior_var"]))))]
         rows.append(row)
@@ -155,7 +156,7 @@ def _parameter_table(study: xr.Dataset) -> str:
             "<p>Coverage: fraction of replicates whose central interval holds the truth, "
             "&plusmn; binomial standard error, [exact 95 % interval]; p: exact binomial test "
             "against the nominal level. SBC: chi-square test that the ranks are uniform over "
-            f"{study.attrs['sbc_bins']} bins. Contraction: mean over replicates of "
+            f"{study.attrs['sbc_bins']} bins. Contraction: mean (median) over replicates of "
             "1 - var(posterior)/var(prior). Bias: mean of posterior mean minus truth "
             f"&plusmn; its standard error. p-values below {_FLAG_P} are flagged.</p>")
 
@@ -179,9 +180,9 @@ def _facts_table(study: xr.Dataset) -> str:
                                    f"replicates below {ESS_MIN})"),
              ("wall time per replicate", f"median {a['wall_seconds_median']:.1f} s, "
                                          f"total {a['wall_seconds_total'] / 60:.1f} min"),
-             ("last session", f"{a.get('session_replicates', '?')} replicates in "
-                              f"{a.get('session_seconds', float('nan')) / 60:.1f} min on "
-                              f"{a.get('workers', '?')}")]
+             *((f"session {i}", f"{s['started_utc']}: {s['replicates']} replicates in "
+                                f"{s['seconds'] / 60:.1f} min on {s['workers']}")
+               for i, s in enumerate(json.loads(a.get("sessions", "[]")), 1))]
     return table(["fact", "value"], [[cell(k, "name"), cell(escape(str(v)), "name")]
                                      for k, v in facts])
 

@@ -257,9 +257,21 @@ def run_study(config: StudyConfig, workers: int = 2, scheduler: str | None = Non
     start = time.perf_counter()
     if pending:
         run_replicates(config, pending, workers, scheduler, progress)
+    sessions = _record_session(config, {
+        "started_utc": prov["started_utc"], "replicates": len(pending),
+        "seconds": round(time.perf_counter() - start, 1),
+        "workers": f"scheduler {scheduler}" if scheduler else
+        f"LocalCluster, {workers} workers x 1 thread"})
     study = summarise(config, bins)
-    study.attrs.update({"session_seconds": round(time.perf_counter() - start, 1),
-                        "session_replicates": len(pending),
-                        "workers": "scheduler " + scheduler if scheduler else
-                        f"LocalCluster, {workers} workers x 1 thread"})
+    study.attrs["sessions"] = json.dumps(sessions)
     return write_netcdf(stamp(study, prov), Path(config.out_dir) / "study.nc", force=True)
+
+
+def _record_session(config: StudyConfig, session: dict) -> list[dict]:
+    """Append a session that ran to its end to the manifest; returns every session so
+    far (a killed session never gets here, its replicate files say what it did)."""
+    manifest = Path(config.out_dir) / MANIFEST
+    record = json.loads(manifest.read_text(encoding="utf-8"))
+    record["sessions"] = [*record.get("sessions", []), session]
+    atomic_write_text(json.dumps(record, indent=2) + "\n", manifest, force=True)
+    return record["sessions"]

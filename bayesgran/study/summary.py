@@ -12,7 +12,10 @@ error, the exact (Clopper-Pearson) 95 % interval and the exact binomial test
 against the nominal level; the SBC rank histogram (``rank_bin``) with its
 chi-square uniformity test; the mean contraction; the bias (mean of posterior mean
 minus truth) with its standard error. The prior variance comes from prior draws
-(``prior_draws`` in the attrs, seeded from the study seed).
+(``prior_draws`` in the attrs, seeded from the study seed). The mean and the median
+contraction both are kept: under a heavy-tailed prior (a LogNormal with sigma 1.5)
+a replicate whose truth lies far in the tail can have a posterior variance above the
+prior's, and a few such replicates pull the mean below zero.
 
 Ranks are uniform only when every parameter's truth is drawn from the prior; with
 fixed parameters (``fixed`` attr) the ranks and coverage are a check at those values.
@@ -154,6 +157,8 @@ def summarise(config: StudyConfig, bins: int | None = None) -> xr.Dataset:
         **_sbc(per["rank"], n_ranks, bins),
         "contraction_mean": per["contraction"].mean("replicate").assign_attrs(
             _attrs("mean posterior contraction over replicates", "1")),
+        "contraction_median": per["contraction"].median("replicate").assign_attrs(
+            _attrs("median posterior contraction over replicates", "1")),
         "bias": error.mean("replicate").assign_attrs(
             _attrs("mean of posterior mean minus truth")),
         "bias_se": (error.std("replicate", ddof=1) / np.sqrt(n_ok)).assign_attrs(
@@ -187,11 +192,12 @@ def format_summary(study: xr.Dataset) -> str:
              f"replicates, {a['simulation_failures_total']} simulation failures, median "
              f"{a['wall_seconds_median']:.1f} s per replicate",
              f"{'parameter':<16}{'cover 50 %':>15}{'cover 90 %':>15}{'SBC p':>9}"
-             f"{'contraction':>13}{'bias':>12}"]
+             f"{'contraction (median)':>22}{'bias':>12}"]
     for name in study["parameter"].values:
         s = study.sel(parameter=name)
         cover = "".join(f"{float(s[f'coverage_{q}']):>8.3f} +-{float(s[f'coverage_{q}_se']):.3f}"
                         for q in (50, 90))
         lines.append(f"{name:<16}{cover}{float(s['sbc_pvalue']):>9.3g}"
-                     f"{float(s['contraction_mean']):>13.4f}{float(s['bias']):>12.4g}")
+                     f"{float(s['contraction_mean']):>13.4f} ({float(s['contraction_median']):.4f})"
+                     f"{float(s['bias']):>12.4g}")
     return "\n".join(lines)
