@@ -11,7 +11,8 @@ Two comparisons, each only over data sets both methods calibrated (paired by
    programme from their ``data`` group, truth and posterior summary from the root:
    :func:`study_record`), GrainLearning's the ``run_gl.py`` JSONs of the exported
    replicates, ``reports/bench/grainlearning/study/VARIANT/rep_NNNNN.json``
-   (``from_study.py``, ``run_study.sh``).
+   (``from_study.py``, ``run_study.sh``): the replicates with a ``main`` result, and
+   the other variants there that cover all of them.
 2. **Fixed truth** (table 8.1, the noise replicates of ``make_replicates.py``):
    GrainLearning's ``reports/bench/grainlearning/VARIANT/*.json`` (one column per
    variant), bayesgran's every InferenceData file matched by the ``--bayesgran`` globs
@@ -173,28 +174,33 @@ def data_fingerprint(data) -> str:
                                 np.isfinite(q), iso_e, np.ones_like(iso_e, bool))
 
 
-def study_pairs(study: Path, names) -> tuple[dict[str, list[dict]], list[str]]:
-    """Method -> records over the replicates that bayesgran's study and every
-    GrainLearning variant of ``STUDY_GL`` calibrated; and the unpaired replicates."""
+def study_pairs(study: Path, names) -> tuple[dict[str, list[dict]], list[str], list[str]]:
+    """Method -> records over the replicates that both bayesgran's study and GrainLearning
+    ``main`` (``STUDY_GL/main``) calibrated, with every other variant of ``STUDY_GL`` that
+    has all of them; the unpaired replicates; the variants left out (incomplete)."""
     gl = gl_records(STUDY_GL)
     bg = [r for f in sorted(study.glob("replicates/rep_*.nc"))
           if (r := study_record(f, names)) is not None]
+    main_gl = gl.get("GrainLearning main", [])
+    common = {r["fingerprint"] for r in bg} & {r["fingerprint"] for r in main_gl}
+    unpaired = sorted({r["replicate"] for r in bg + main_gl if r["fingerprint"] not in common})
+    if not common:
+        return {}, unpaired, []
     methods = {"bayesgran NUTS (recovery study)": bg, **gl}
-    if not gl:
-        return {}, sorted(r["replicate"] for r in bg)
-    common = set.intersection(*({r["fingerprint"] for r in recs} for recs in methods.values()))
     paired = {m: sorted((r for r in recs if r["fingerprint"] in common),
                         key=lambda r: r["replicate"]) for m, recs in methods.items()}
+    left_out = [f"{m} ({len(recs)} of {len(common)})" for m, recs in paired.items()
+                if len(recs) != len(common)]
+    paired = {m: recs for m, recs in paired.items() if len(recs) == len(common)}
+    first = paired["bayesgran NUTS (recovery study)"]
     for m, recs in paired.items():
-        if [r["replicate"] for r in recs] != [r["replicate"] for r in paired[next(iter(paired))]]:
-            raise SystemExit(f"{m}: replicates named differently for the same data sets")
-        for r, b in zip(recs, paired[next(iter(paired))]):
+        for r, b in zip(recs, first):
+            if r["replicate"] != b["replicate"]:
+                raise SystemExit(f"{m}: replicates named differently for the same data sets")
             if any(not np.isclose(r["parameters"][n]["truth"], b["parameters"][n]["truth"],
                                   rtol=1e-12) for n in names):
                 raise SystemExit(f"{m} {r['replicate']}: another truth than the study's")
-    unpaired = sorted({r["replicate"] for recs in methods.values() for r in recs
-                       if r["fingerprint"] not in common})
-    return (paired if common else {}), unpaired
+    return paired, unpaired, left_out
 
 
 def outside_box(replicates) -> dict[str, list[str]]:
@@ -325,7 +331,8 @@ def per_replicate_lines(paired: dict, names) -> list[str]:
     return lines
 
 
-def study_markdown(table: dict, paired: dict, names, unpaired, outside) -> list[str]:
+def study_markdown(table: dict, paired: dict, names, unpaired, outside,
+                   left_out) -> list[str]:
     """Section 1: the recovery study's replicates (prior-drawn truths)."""
     lines = ["## 1. Recovery study: truths drawn from the study scene's prior, paired "
              "replicates", ""]
@@ -334,7 +341,9 @@ def study_markdown(table: dict, paired: dict, names, unpaired, outside) -> list[
     n = next(iter(table.values()))["n"]
     lines += [f"{n} replicates calibrated by both methods (the same simulated data, "
               f"checked by fingerprint): {', '.join(next(iter(table.values()))['replicates'])}"
-              + (f"; not (yet) paired: {', '.join(unpaired)}" if unpaired else "") + ". "
+              + (f"; not (yet) paired: {', '.join(unpaired)}" if unpaired else "")
+              + (f"; columns left out, not on every paired replicate: {', '.join(left_out)}"
+                 if left_out else "") + ". "
               "Truths outside GrainLearning's box (cannot be covered by it): "
               + (", ".join(f"{r} {v}" for r, v in outside.items()) if outside else "none")
               + ".", ""]
@@ -397,21 +406,22 @@ def main(argv=None) -> None:
         raise SystemExit(f"no run_gl.py results under {GL_DIR}: run run_gl.py first")
     names = list(next(iter(fixed_gl.values()))[0]["parameters"])
     patterns = args.bayesgran or DEFAULT_BAYESGRAN
-    paired, unpaired = study_pairs(Path(args.study), names)
+    paired, unpaired, left_out = study_pairs(Path(args.study), names)
     study_table = {m: summary(recs, names) for m, recs in paired.items()}
     outside = outside_box(next(iter(study_table.values()))["replicates"] if paired else [])
     table, rep0, missing, found = fixed_truth(patterns, names)
     BENCH.mkdir(parents=True, exist_ok=True)
     (BENCH / "grainlearning_comparison.json").write_text(json.dumps(
         {"recovery_study": {"study": args.study, "summary": study_table, "paired": paired,
-                            "unpaired": unpaired, "outside_gl_box": outside},
+                            "unpaired": unpaired, "left_out": left_out,
+                            "outside_gl_box": outside},
          "fixed_truth": {"summary": table, "replicate0": rep0,
                          "bayesgran_missing": missing}}, indent=2) + "\n")
     text = "\n".join(
         ["# GrainLearning vs bayesgran on the synthetic rockfill programme", "",
          "Written by `benchmarks/grainlearning/compare.py` (method: its docstring and "
          "`benchmarks/grainlearning/README.md`).", "",
-         *study_markdown(study_table, paired, names, unpaired, outside),
+         *study_markdown(study_table, paired, names, unpaired, outside, left_out),
          *fixed_markdown(table, names, rep0)]) + "\n"
     if not found:
         text += ("\nNo bayesgran result on these data sets was found "
