@@ -319,3 +319,14 @@ def test_a_malformed_fix_option_is_refused(tmp_path, capsys, fix):
     assert _recover(tmp_path / "study", "--fix", fix) == 2
     assert "write name=value" in capsys.readouterr().err
     assert not (tmp_path / "study").exists()
+
+
+def test_resume_accepts_the_scene_values_named_explicitly(tmp_path):
+    out = tmp_path / "study"
+    prepare_folder(_config(out))  # --draws 40, the scene's tune (500) and chains (4)
+    scene = load_scene(SCENE)
+    again = configure(scene, load_data(scene), 4, out_dir=out,
+                      sampler={"draws": 40, "tune": 500, "chains": 4})
+    prepare_folder(again, resume=True)  # the same study: no StudyMismatchError
+    assert json.loads((out / "manifest.json").read_text())["study"]["sampler"] == {
+        "draws": 40, "tune": 500, "chains": 4, "target_accept": 0.9}

@@ -59,9 +59,9 @@ class StudyConfig:
     base_seed : int
         Seed of the study (see the module docstring).
     sampler : mapping
-        Sampler settings overriding the scene's ``[sampler]`` (``draws``, ``tune``,
-        ``chains``, ``target_accept``); ``cores`` is always 1 and ``random_seed``
-        comes from the replicate's seed.
+        ``draws``, ``tune``, ``chains`` and ``target_accept`` of every replicate (the
+        scene's ``[sampler]`` values unless overridden); ``cores`` is always 1 and
+        ``random_seed`` comes from the replicate's seed.
     sbc_draws : int
         Thinned posterior draws ``L`` the SBC rank is taken among (ranks 0 .. L).
     fixed : mapping

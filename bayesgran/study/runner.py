@@ -63,7 +63,8 @@ def configure(scene, data, n_replicates: int, base_seed: int | None = None,
     base_seed : int, optional
         Default: the scene's ``[sampler] random_seed``.
     sampler : mapping, optional
-        Overrides of ``draws``, ``tune``, ``chains``, ``target_accept``.
+        Overrides of ``draws``, ``tune``, ``chains``, ``target_accept`` (None: the
+        scene's value); the config holds all four.
     sbc_draws : int
         Thinned posterior draws per replicate for the SBC rank, at most
         ``chains * draws``.
@@ -89,8 +90,10 @@ def configure(scene, data, n_replicates: int, base_seed: int | None = None,
             raise BayesgranError(f"--{key} must be a positive integer, got {value}")
     if n_replicates < 1:
         raise BayesgranError(f"--replicates must be >= 1, got {n_replicates}")
-    draws = (sampler.get("draws", scene.sampler.draws)
-             * sampler.get("chains", scene.sampler.chains))
+    # the effective settings, so that a resume naming the scene's own value matches
+    sampler = {k: (float if k == "target_accept" else int)(
+        sampler.get(k, getattr(scene.sampler, k))) for k in SAMPLER_KEYS}
+    draws = sampler["draws"] * sampler["chains"]
     if not 1 <= sbc_draws <= draws:
         raise BayesgranError(f"--sbc-draws must be in 1 .. chains x draws = {draws}, got "
                              f"{sbc_draws}")

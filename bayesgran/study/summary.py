@@ -164,15 +164,13 @@ def summarise(config: StudyConfig, bins: int | None = None) -> xr.Dataset:
         "bias_se": (error.std("replicate", ddof=1) / np.sqrt(n_ok)).assign_attrs(
             _attrs("standard error of the bias"))})], combine_attrs="override")
     study.attrs = {}
-    sampler = {k: getattr(scene.sampler, k) for k in ("draws", "tune", "chains",
-                                                      "target_accept")}
     study.attrs.update({
         "result_kind": "recovery_study", "scene": scene.name, "scene_kind": scene.kind,
         "scene_file": config.scene_path, "description": scene.description,
         "input_sha256": json.dumps(dict(config.input_sha256)),
         "n_replicates": config.n_replicates, "n_ok": n_ok,
         "n_failed": config.n_replicates - n_ok, "base_seed": config.base_seed,
-        "sampler": json.dumps({**sampler, **config.sampler, "cores": 1}),
+        "sampler": json.dumps({**config.sampler, "cores": 1}),
         "sbc_draws": config.sbc_draws, "sbc_bins": bins, "prior_draws": PRIOR_DRAWS,
         "fixed": json.dumps(dict(config.fixed)),
         "divergences_total": int(table["divergences"].sum()),
