@@ -61,6 +61,7 @@ __all__ = ["PSD_PRIORS", "PsdAfterTests", "build_joint_model", "calibrate_joint"
            "curve_tests", "joint_identification", "lambda_after_breakage",
            "predict_psds"]
 
+
 def curve_tests(curves, test_names: Sequence[str], source=None) -> np.ndarray:
     """Index into ``test_names`` of the test each curve was sieved after; -1 for the
     initial grading (the one curve without a ``test`` value)."""

@@ -638,8 +638,8 @@ def _thinned(posterior, n_draws: int, dim: str = "sample"):
     already on a dim ``dim`` (the sieve curves of a joint model) are left out."""
     posterior = posterior[[v for v in posterior.data_vars if dim not in posterior[v].dims]]
     stacked = posterior.stack({dim: ("chain", "draw")})
-    step = max(1, stacked.sizes["sample"] // n_draws)
-    return stacked.isel(sample=slice(None, None, step))
+    step = max(1, stacked.sizes[dim] // n_draws)
+    return stacked.isel({dim: slice(None, None, step)})
 
 
 def predict_paths(idata, prog: Programme, spec: TriaxialSpec, n_draws: int = 200,
