@@ -13,15 +13,19 @@ __all__ = ["load_data", "check_model", "calibrate"]
 
 
 def load_data(scene):
-    """The scene's data: CrushingTests, (replicate matrices, mixtures) or sieve curves
-    (PSD and markov scenes; ``[data] samples`` selects curves)."""
+    """The scene's data: CrushingTests, (replicate matrices, mixtures), (triaxial tests,
+    isotropic tests[, sieve curves after the tests]) or sieve curves (PSD and markov
+    scenes; ``[data] samples`` selects curves)."""
     if scene.kind == "weibull":
         from .io_crushing import read_crushing_csv
         return read_crushing_csv(scene.data_path)
-    if scene.kind == "triaxial":
+    if scene.kind in ("triaxial", "joint_triaxial_psd"):
         from .io_triaxial import read_isotropic_csv, read_triaxial_csv
         iso = read_isotropic_csv(scene.isotropic_path) if scene.isotropic_path else []
-        return read_triaxial_csv(scene.data_path), iso
+        if scene.kind == "triaxial":
+            return read_triaxial_csv(scene.data_path), iso
+        from .io import read_sieve_csv
+        return read_triaxial_csv(scene.data_path), iso, list(read_sieve_csv(scene.psd_path))
     if scene.kind == "breakage_matrix":
         from .evolution.matrix import read_breakage_matrices, read_mixtures
         matrices = read_breakage_matrices(scene.data_path)
@@ -54,6 +58,11 @@ def check_model(scene, data) -> None:
     elif scene.kind == "triaxial":
         from .inference.triaxial import build_triaxial_model, programme
         build_triaxial_model(programme(*data), _triaxial_spec(scene), str(scene.path))
+    elif scene.kind == "joint_triaxial_psd":
+        from .inference.joint import build_joint_model
+        from .inference.triaxial import programme
+        build_joint_model(programme(data[0], data[1]), _triaxial_spec(scene), data[2],
+                          _psd_block(scene), str(scene.psd_path))
     else:
         from .inference.markov import build_markov_model
         build_markov_model(data, scene.kind_spec, str(scene.data_path))
@@ -76,11 +85,30 @@ def calibrate(scene, data, sampler):
         idata = calibrate_triaxial(data[0], data[1], _triaxial_spec(scene), sampler,
                                    ks["nuts_sampler"], ks["predictive_draws"], truth,
                                    str(scene.path))
+    elif scene.kind == "joint_triaxial_psd":
+        return _calibrate_joint(scene, data, sampler)
     else:
         from .inference.markov import calibrate_markov
         idata = calibrate_markov(data, scene.kind_spec, sampler, str(scene.data_path))
     idata.posterior.attrs["scene_kind"] = scene.kind
     return idata
+
+
+def _calibrate_joint(scene, data, sampler):
+    """A joint result keeps ``scene_kind = "triaxial"``: it is a triaxial result (groups,
+    report) with the sieve block added, listed in ``joint_blocks``."""
+    from .inference.joint import calibrate_joint
+    from .inference.triaxial import read_truth
+    ks = scene.kind_spec
+    truth = read_truth(ks["truth_path"], ks["truth_material"]) if ks["truth_path"] else None
+    return calibrate_joint(data[0], data[1], data[2], _triaxial_spec(scene), _psd_block(scene),
+                           sampler, ks["nuts_sampler"], ks["predictive_draws"], truth,
+                           str(scene.psd_path))
+
+
+def _psd_block(scene):
+    from .inference.joint_spec import PsdAfterTests
+    return PsdAfterTests(**scene.kind_spec["psd"])
 
 
 def _triaxial_spec(scene):

@@ -61,6 +61,12 @@ an optional model comparison and the output folder::
                                        # or initial_range_column = "initial_psd_mm"
     du = 2.6                           # ultimate fractal dimension
 
+    [psd_after_tests]                  # joint_triaxial_psd scenes: [triaxial] as a triaxial
+                                       # scene's, [data] psd = sieve curves after the tests
+    du = 2.7                           # ultimate fractal dimension (sets lambda_pu)
+    dmax_mm = 60.0                     # default: the curves' dmax_mm column
+    resolution = 0.001                 # mass unit of the sieve likelihood
+
     [output]
     dir = "reports/demo"               # relative to the working directory
 
@@ -103,7 +109,7 @@ __all__ = ["Scene", "load_scene"]
 _SCHEMA = {
     "scene": {"name": str, "description": str, "kind": str},
     "data": {"path": str, "samples": list, "mixtures": str, "replicates": list,
-             "isotropic": str},
+             "isotropic": str, "psd": str},
     "model": {"psd": str, "shared": list, "dmax_mm": float, "fredlund_dm_mm": float},
     "likelihood": {"kind": str, "resolution": float, "noise_per_sample": bool},
     "priors": None,  # free-form: parameter name -> prior spec, checked when the model is built
@@ -121,6 +127,7 @@ _SCHEMA = {
     "triaxial": {"free": list, "fixed": dict, "rtol": float, "atol": float, "max_steps": int,
                  "nuts_sampler": str, "predictive_draws": int, "truth_path": str,
                  "truth_material": str},
+    "psd_after_tests": {"du": float, "dmax_mm": float, "resolution": float},
     "output": {"dir": str},
 }
 KINDS = {  # scene kind: (its own section, the sections only PSD scenes take)
@@ -130,10 +137,19 @@ KINDS = {  # scene kind: (its own section, the sections only PSD scenes take)
                                    "priors")),
     "markov": ("markov", ("model", "likelihood", "compare", "evolution", "indices")),
     "triaxial": ("triaxial", ("model", "likelihood", "compare", "evolution", "indices")),
+    "joint_triaxial_psd": ("psd_after_tests", ("model", "likelihood", "compare", "evolution",
+                                               "indices")),
 }
 """What a scene calibrates: PSD curves (default), crushing tests (Weibull strength),
-replicate breakage matrices, PSDs after compression through the Markov chain, or
-triaxial and isotropic compression tests (the ch. 8 constitutive model; needs JAX)."""
+replicate breakage matrices, PSDs after compression through the Markov chain,
+triaxial and isotropic compression tests (the ch. 8 constitutive model; needs JAX), or
+those tests jointly with the sieve curves after them (``joint_triaxial_psd``: its
+``[triaxial]`` section as a triaxial scene's, ``[psd_after_tests]``, ``[data] psd``;
+see :mod:`bayesgran.inference.joint`)."""
+_ALSO_TAKES = {"joint_triaxial_psd": ("triaxial",)}
+"""Sections of another kind that a kind takes as well (a joint scene's blocks)."""
+_TRIAXIAL_KINDS = ("triaxial", "joint_triaxial_psd")
+"""Kinds with the triaxial block: [triaxial], [data] isotropic, NUTS from the Laplace start."""
 _LAW_KEYS = {"law": str, "per_group": bool, "fixed": dict, "priors": dict,
              "lambda_initial_from_rd": bool}
 _UNITS = {"um": ("length", 1e-3), "µm": ("length", 1e-3), "mm": ("length", 1.0),
@@ -168,6 +184,7 @@ class Scene:
     mixtures_path: Path | None = None
     replicates: tuple[str, ...] | None = None
     isotropic_path: Path | None = None
+    psd_path: Path | None = None
 
 
 def _did_you_mean(word: str, choices) -> str:
@@ -320,7 +337,7 @@ def _sampler_choice(s: dict, path: Path, kind: str) -> None:
         if key in s and s[key] not in choices:
             raise SceneError(f"must be one of {list(choices)}, got {s[key]!r}"
                              f"{_did_you_mean(s[key], choices)}", path, f"sampler.{key}")
-        if key in s and kind == "triaxial":
+        if key in s and kind in _TRIAXIAL_KINDS:
             raise SceneError("a triaxial scene samples with NUTS from its Laplace start; "
                              "choose the implementation with [triaxial] nuts_sampler", path,
                              f"sampler.{key}")
@@ -464,16 +481,19 @@ def _kind(raw: dict, path: Path) -> str:
     for section in raw:
         if section in psd_only:
             raise SceneError(f"a '{kind}' scene has no [{section}] section", path, section)
-        if section in {s for s, _ in KINDS.values() if s} - {own}:
+        if section in {s for s, _ in KINDS.values() if s} - {own, *_ALSO_TAKES.get(kind, ())}:
             raise SceneError(f"[{section}] belongs to another scene kind; this scene is "
                              f"'{kind}' ([scene] kind)", path, section)
     data = raw.get("data", {})
     if kind != "breakage_matrix" and ({"mixtures", "replicates"} & set(data)):
         raise SceneError("mixtures and replicates are keys of breakage_matrix scenes", path,
                          "data")
-    if kind != "triaxial" and "isotropic" in data:
+    if kind not in _TRIAXIAL_KINDS and "isotropic" in data:
         raise SceneError("isotropic (compression tests) is a key of triaxial scenes", path,
                          "data.isotropic")
+    if (kind == "joint_triaxial_psd") != ("psd" in data):
+        raise SceneError("a joint_triaxial_psd scene names the sieve curves after its tests, "
+                         "[data] psd = \"...\" (and only such a scene)", path, "data.psd")
     return kind
 
 
@@ -499,6 +519,8 @@ def _kind_spec(kind: str, raw: dict, path: Path):
         return {"concentration": conc}
     if kind == "triaxial":
         return _triaxial_spec(section, raw, path)
+    if kind == "joint_triaxial_psd":
+        return _joint_spec(section, raw, path)
     from .inference.markov import MarkovSpec, default_markov_priors
     for key in ("d_min_mm", "d_max_mm", "d0_mm", "e0"):
         if key not in section:
@@ -559,6 +581,33 @@ def _triaxial_spec(section: dict, raw: dict, path: Path) -> dict:
         TriaxialSpec(free=spec["free"], fixed=spec["fixed"], priors=spec["priors"]).check(path)
     except SceneError as exc:
         raise SceneError(exc.rule, path, exc.key) from None
+    return spec
+
+
+def _joint_spec(section: dict, raw: dict, path: Path) -> dict:
+    """[triaxial] and [psd_after_tests] of a joint scene, checked without importing JAX;
+    the [priors] of the sieve block (``PSD_PRIORS``) go to the latter."""
+    from .inference.joint_spec import PSD_PRIORS
+
+    priors = raw.get("priors", {})
+    if "lambda_p" in priors:
+        raise SceneError("the lambda_p of the curves after the tests follow from B_lambda; "
+                         "the initial grading's takes its prior as priors.lambda_pi", path,
+                         "priors.lambda_p")
+    du = section.get("du", 2.6)
+    if not 0 < du < 3:
+        raise SceneError(f"the ultimate fractal dimension is in (0, 3), got {du}", path,
+                         "psd_after_tests.du")
+    resolution = section.get("resolution", 1e-3)
+    if not 0 < resolution <= 0.05:
+        raise SceneError(f"must be in (0, 0.05] (fraction of mass), got {resolution}", path,
+                         "psd_after_tests.resolution")
+    triaxial = {k: v for k, v in priors.items() if k not in PSD_PRIORS}
+    spec = _triaxial_spec(raw.get("triaxial", {}), {**raw, "priors": triaxial}, path)
+    spec["psd"] = {"du": float(du), "resolution": float(resolution),
+                   "dmax_mm": _positive(section.get("dmax_mm"), path,
+                                        "psd_after_tests.dmax_mm"),
+                   "priors": {k: v for k, v in priors.items() if k in PSD_PRIORS}}
     return spec
 
 
@@ -667,7 +716,7 @@ def _check_files(scene: Scene) -> None:
     """Every file the scene names exists (paths relative to the scene file's folder)."""
     truth = scene.kind_spec.get("truth_path") if isinstance(scene.kind_spec, dict) else None
     for key, file in (("data.path", scene.data_path), ("data.mixtures", scene.mixtures_path),
-                      ("data.isotropic", scene.isotropic_path),
+                      ("data.isotropic", scene.isotropic_path), ("data.psd", scene.psd_path),
                       ("triaxial.truth_path", truth)):
         if file is not None and not file.is_file():
             what = "is a folder, not a file" if file.is_dir() else "not found"
@@ -714,6 +763,7 @@ def load_scene(path) -> Scene:
         replicates=None if "replicates" not in data else _str_list(
             data["replicates"], path, "data.replicates"),
         isotropic_path=(path.parent / data["isotropic"]).resolve() if "isotropic" in data
-        else None)
+        else None,
+        psd_path=(path.parent / data["psd"]).resolve() if "psd" in data else None)
     _check_files(scene)
     return scene
