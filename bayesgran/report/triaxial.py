@@ -16,7 +16,10 @@ Sections (:func:`triaxial_sections`, a list of ``(heading, html)``):
    breakage and at the largest end-of-test B_lambda, and the end-of-test states;
 3. parameter table: truth, posterior mean, sd, 5 %/95 %, coverage of the truth and
    the posterior/prior contraction; what in the programme identifies each parameter;
-4. run facts: sampler, draws, time, divergences, simulations, convergence, integrator.
+4. run facts: sampler, draws, time, divergences, simulations, convergence, integrator;
+5. for a joint result (:mod:`bayesgran.inference.joint`), the PSD after each test:
+   observed passing over the posterior band of the Tong curve whose lambda_p follows
+   from the simulated B_lambda at the end of the test, and a table of B_lambda,end.
 """
 
 from __future__ import annotations
@@ -40,6 +43,8 @@ from .kinds import _png
 __all__ = [
     "NOISE_PARAMS",
     "parameter_summary",
+    "psd_after_tests_figure",
+    "psd_after_tests_section",
     "run_facts",
     "triaxial_params",
     "triaxial_sections",
@@ -475,7 +480,8 @@ def identification_section(idata) -> str | None:
               "Jacobian, noise model) and a Gaussian prior with the prior's variance of "
               "the log parameter. 1: that group alone pins the parameter down; 0: it says "
               "nothing about it. The last row is the same quantity from the posterior "
-              "draws, against which the linearised 'all' row can be checked.</p>")
+              "draws, against which the linearised 'all' row (of a joint result: 'all + final "
+              "PSDs') can be checked.</p>")
 
 
 # --- section 4: run facts -----------------------------------------------------------------
@@ -568,6 +574,70 @@ def run_section(idata, prog: _Programme) -> str:
         f"<p>{html.escape(n)}</p>" for n in notes)
 
 
+# --- section 5: the PSD after each test (joint results) ------------------------------------
+
+def psd_after_tests_figure(idata, prog: _Programme) -> Figure:
+    """Passing (%) against size (log): the initial grading and the PSD after each test,
+    drained and undrained side by side; observed points, model band and predictive band."""
+    cd, pr = idata.constant_data, idata.predictions
+    tests = [str(t) for t in cd["curve_test"].values]
+    grid, sieves = pr["size"].values, pr["sieve"].values
+    model = _samples(pr["passing_model"].transpose("chain", "draw", "sample", "size"))
+    rep = _samples(pr["passing_rep"].transpose("chain", "draw", "sample", "sieve"))
+    colors = prog.colors()
+    fig = Figure(figsize=(13, 4.8), layout="constrained")
+    axes = dict(zip(("drained", "undrained"), fig.subplots(1, 2, sharey=True)))
+    for k, test in enumerate(tests):
+        if test:
+            i = prog.names.index(test)
+            targets = [axes["drained" if prog.drained[i] else "undrained"]]
+            color, label = colors[i], f"after {test}"
+        else:
+            targets, color, label = list(axes.values()), "k", "initial grading"
+        lo, mid, hi = 100 * np.quantile(model[:, k], [0.05, 0.5, 0.95], axis=0)
+        r_lo, r_hi = 100 * np.nanquantile(rep[:, k], [0.05, 0.95], axis=0)
+        obs = cd["passing_obs"].values[k]
+        for ax in targets:
+            ax.fill_between(grid, lo, hi, color=color, alpha=0.25, lw=0)
+            ax.plot(grid, mid, color=color, lw=1.3, label=label)
+            ax.plot(sieves, r_lo, color=color, lw=0.7, ls="--")
+            ax.plot(sieves, r_hi, color=color, lw=0.7, ls="--")
+            ax.plot(sieves, 100 * obs, "o", color=color, ms=_DATA_MS, mec="k", mew=0.4)
+    for name, ax in axes.items():
+        ax.set_xscale("log")
+        ax.set_xlabel("particle size d (mm)")
+        ax.set_title(f"PSD before and after the {name} tests", fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left", frameon=False)
+    axes["drained"].set_ylabel("percent passing (%)")
+    axes["drained"].set_ylim(0, 100)
+    return fig
+
+
+def psd_after_tests_section(idata, out_dir, prog: _Programme) -> str:
+    """The figure of :func:`psd_after_tests_figure` and a B_lambda,end table."""
+    img = _png(psd_after_tests_figure(idata, prog), out_dir, "psd_after_tests")
+    post, attrs = idata.posterior, idata.constant_data.attrs
+    b_end = post["b_lambda_end"]
+    body = []
+    for test in prog.names:
+        q5, q50, q95 = np.quantile(b_end.sel(test=test).values.reshape(-1),
+                                   [0.05, 0.5, 0.95])
+        body.append([cell(html.escape(test), "name"), cell(num(q50)),
+                     cell(f"{num(q5)} &ndash; {num(q95)}")])
+    lam_pi = _draws(post, "lambda_pi")
+    note = (f"<p>Dots: observed passing. Line: posterior median of the Tong curve; "
+            f"shaded: its 90 % band; dashed: 90 % predictive band of a sieve analysis "
+            f"(Dirichlet-multinomial). After a test, lambda_p = lambda_pi - B_lambda,end "
+            f"(lambda_pi - lambda_pu) with B_lambda,end = W_p/(b pr + W_p) from the "
+            f"simulated plastic work; lambda_pi = {num(float(np.median(lam_pi)))} "
+            f"(posterior median), lambda_pu = {num(float(attrs['lambda_pu']))} "
+            f"(ultimate fractal PSD, Du = {num(float(attrs['du']))}); kappa_p free per "
+            "curve.</p>")
+    return img + note + table(["test", "B_lambda,end median", "90 % interval"], body,
+                              "params")
+
+
 # --- all sections -------------------------------------------------------------------------
 
 def triaxial_sections(idata, out_dir) -> list[tuple[str, str]]:
@@ -596,4 +666,7 @@ def triaxial_sections(idata, out_dir) -> list[tuple[str, str]]:
             ("e - ln p: compression lines and end-of-test states", elnp),
             ("Parameters: truth, intervals and contraction", parameter_section(idata)),
             *([("Which tests identify which parameter", ident)] if ident else []),
+            *([("PSD after each test: observed and posterior predictive",
+                psd_after_tests_section(idata, out_dir, prog))]
+              if "passing_model" in idata.predictions else []),
             ("Run facts", run_section(idata, prog))]
