@@ -107,6 +107,7 @@ def test_one_triaxial_replicate_is_simulated_calibrated_and_written(tmp_path):
     assert facts["status"] == "ok", facts["error"]
     rep = read_replicate(replicate_path(config.out_dir, 0))
     assert list(rep["parameter"].values) == ["G0", "H0", "sigma_q", "sigma_eps_v"]
+    assert rep.attrs["simulations_total"] > 60    # the start, 30 tuning and 30 draws
     sim = xr.open_dataset(replicate_path(config.out_dir, 0), group="data", engine="netcdf4")
     assert sim["q"].attrs["units"] == "kPa" and sim.sizes["test"] == 1
     sim.close()

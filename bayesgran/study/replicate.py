@@ -256,7 +256,7 @@ def run_replicate(config: StudyConfig, index: int) -> dict:
     facts = {"status": "ok", "error": "", "divergences": 0, "simulation_failures": 0,
              "sampler_seed": sampler_seed}
     start = time.perf_counter()
-    data = stats = None
+    data = stats = simulations = None
     try:
         data = adapter.simulate(truth, np.random.default_rng(data_seed))
         with _quiet_sampling():
@@ -266,10 +266,15 @@ def run_replicate(config: StudyConfig, index: int) -> dict:
         facts["divergences"] = int(idata.sample_stats["diverging"].sum())
         facts["simulation_failures"] = int(
             idata.posterior.attrs.get("simulation_failures_total", 0))
+        simulations = idata.posterior.attrs.get("simulations_total")
     except (SamplingError, SimulationError) as exc:
         facts.update(status="failed", error=f"{type(exc).__name__}: {exc}")
     facts["wall_seconds"] = time.perf_counter() - start
     ds = _replicate_dataset(config, index, adapter, truth, stats, facts)
+    if data is not None and stats is not None and simulations is not None:
+        # kinds with a simulator: every model evaluation of the calibration (start,
+        # tuning and draws of every chain), for cost comparisons
+        ds.attrs["simulations_total"] = int(simulations)
     stamp(ds, provenance(scene, seeds={"study": config.base_seed,
                                        "replicate_sampler": sampler_seed},
                          argv=config.command or None))
