@@ -148,15 +148,20 @@ def test_isotropic_term_is_the_icl():
     assert term(point) == pytest.approx(expected, rel=1e-10)
 
 
-@pytest.mark.slow
-def test_short_nuts_run_counts_simulations_per_draw():
+def _short_run(nuts_sampler, draws, chains, seed):
+    """A short NUTS run on one drained test with G0 and H0 free."""
     from bayesgran.inference.calibrate import SamplerSettings
 
     prog = _small_programme(names=("D1200",), iso=False)
     model = tx.build_triaxial_model(prog, _spec(free=("G0", "H0")))
-    sampler = SamplerSettings(draws=30, tune=30, chains=1, cores=1, progressbar=False,
-                              random_seed=3)
-    idata = tx.sample_triaxial(model, sampler)
+    sampler = SamplerSettings(draws=draws, tune=draws, chains=chains, cores=1,
+                              progressbar=False, random_seed=seed)
+    return tx.sample_triaxial(model, sampler, nuts_sampler)
+
+
+@pytest.mark.slow
+def test_short_nuts_run_counts_simulations_per_draw():
+    idata = _short_run("pymc", draws=30, chains=1, seed=3)
     ss = idata.sample_stats
     assert int(ss.simulations.sum()) >= 30            # at least one per draw
     # every draw's count is its trajectory length (+ the one at the start): n_steps
@@ -172,13 +177,7 @@ def test_short_nuts_run_counts_simulations_per_draw():
 @pytest.mark.slow
 def test_numpyro_samples_from_the_laplace_start():
     """numpyro runs the same model, starts from the Laplace covariance and counts."""
-    from bayesgran.inference.calibrate import SamplerSettings
-
-    prog = _small_programme(names=("D1200",), iso=False)
-    model = tx.build_triaxial_model(prog, _spec(free=("G0", "H0")))
-    sampler = SamplerSettings(draws=40, tune=40, chains=2, cores=1, progressbar=False,
-                              random_seed=5)
-    idata = tx.sample_triaxial(model, sampler, "numpyro")
+    idata = _short_run("numpyro", draws=40, chains=2, seed=5)
     ss = idata.sample_stats
     assert ss.attrs["nuts_sampler"] == "numpyro"
     # counted by the debug callback: the start, then every leapfrog step of 2 x 80 draws
