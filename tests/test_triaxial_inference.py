@@ -148,6 +148,28 @@ def test_isotropic_term_is_the_icl():
     assert term(point) == pytest.approx(expected, rel=1e-10)
 
 
+def test_laplace_covariance_stays_positive_definite():
+    """Clipped curvatures: a flat, a negative, a huge and a NaN direction."""
+    from scipy.linalg import cholesky
+
+    rng = np.random.default_rng(0)
+    q, _ = np.linalg.qr(rng.standard_normal((5, 5)))
+    curvature = np.array([1e-3, -5.0, 1e17, 1e3, 4.0])
+    hess = (q * curvature) @ q.T
+    hess[0, 1] += 1e-9                                  # finite differences: not symmetric
+    with pytest.raises(np.linalg.LinAlgError):          # what the unclipped one gave
+        cholesky((q / np.maximum(curvature, 1.0)) @ q.T, lower=True)
+    cov, chol = tx.laplace_covariance(hess)
+    cholesky(cov, lower=True)
+    np.testing.assert_allclose(chol @ chol.T, cov, rtol=0, atol=1e-12)
+    # (the 1e17 direction's round-off, ~10 per entry, blurs the small curvatures)
+    eig = np.sort(np.linalg.eigvalsh(cov))
+    assert eig[0] == pytest.approx(1e-10, rel=1e-6) and eig[-1] <= 1.0 + 1e-12
+    assert np.all(eig > 0)
+    hess[2, 3] = hess[3, 2] = np.nan
+    assert np.all(np.isfinite(tx.laplace_covariance(hess)[0]))
+
+
 def _short_run(nuts_sampler, draws, chains, seed):
     """A short NUTS run on one drained test with G0 and H0 free."""
     from bayesgran.inference.calibrate import SamplerSettings
@@ -175,9 +197,27 @@ def test_short_nuts_run_counts_simulations_per_draw():
 
 
 @pytest.mark.slow
-def test_numpyro_samples_from_the_laplace_start():
-    """numpyro runs the same model, starts from the Laplace covariance and counts."""
+def test_numpyro_samples_from_the_laplace_start(monkeypatch):
+    """numpyro runs the same model, starts at the Laplace draws and covariance, counts."""
+    import pymc.sampling.jax as pmjax
+
+    seen = {}
+
+    def spy(name, function):
+        def wrapped(*args, **kwargs):
+            seen[name] = function(*args, **kwargs)
+            return seen[name]
+        return wrapped
+
+    monkeypatch.setattr(tx, "laplace_start", spy("laplace", tx.laplace_start))
+    monkeypatch.setattr(pmjax, "_get_batched_jittered_initial_points",
+                        spy("numpyro", pmjax._get_batched_jittered_initial_points))
     idata = _short_run("numpyro", draws=40, chains=2, seed=5)
+    # the chains start where laplace_start put them: PyMC's default jitter would add
+    # U(-1, 1) to each unconstrained coordinate (hundreds of posterior sds here)
+    starts = seen["laplace"][0]
+    for k, name in enumerate(starts[0]):
+        np.testing.assert_allclose(seen["numpyro"][k], [s[name] for s in starts], rtol=1e-12)
     ss = idata.sample_stats
     assert ss.attrs["nuts_sampler"] == "numpyro"
     # counted by the debug callback: the start, then every leapfrog step of 2 x 80 draws

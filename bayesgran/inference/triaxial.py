@@ -68,10 +68,10 @@ from .triaxial_spec import NOISE, NUTS_SAMPLERS, TriaxialSpec
 
 __all__ = ["NOISE", "NUTS_SAMPLERS", "CountingNUTS", "Programme", "ProgrammeOp", "TriaxialSpec",
            "add_triaxial_results", "build_triaxial_model", "calibrate_triaxial", "contraction",
-           "failure_counts", "fisher_groups", "identification",
-           "isotropic_fit", "laplace_start", "make_forward", "make_simulator", "predict_paths",
-           "posterior_mean", "programme", "read_truth", "sample_triaxial", "triaxial_block",
-           "triaxial_coords"]
+           "failure_counts", "fisher_groups", "identification", "isotropic_fit",
+           "laplace_covariance", "laplace_start", "make_forward", "make_simulator",
+           "predict_paths", "posterior_mean", "programme", "read_truth", "sample_triaxial",
+           "triaxial_block", "triaxial_coords"]
 
 @dataclass(frozen=True, eq=False)
 class Programme:
@@ -513,13 +513,7 @@ def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: i
         e = np.zeros_like(mode)
         e[i] = h[i]
         hess[i] = (objective(mode + e)[1] - objective(mode - e)[1]) / (2 * h[i])
-    hess = 0.5 * (hess + hess.T)
-    w, v = np.linalg.eigh(hess)
-    # a flat or non-convex direction (MAP not at a clean optimum): unit variance in the
-    # unconstrained space, which the mass-matrix adaptation then corrects
-    w = np.maximum(w, 1.0)
-    cov = (v / w) @ v.T
-    chol = v / np.sqrt(w)
+    cov, chol = laplace_covariance(hess)
     chains_start = []
     for _ in range(chains):  # a draw of the Laplace approximation with a finite logp
         for _ in range(50):
@@ -535,6 +529,25 @@ def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: i
         "map_logp_spread": float(max(r.fun for r in runs) - res.fun),
         "map_logps": [float(-r.fun) for r in runs],
         "hessian_evaluations": 2 * mode.size}
+
+
+def laplace_covariance(hess, max_curvature: float = 1e10):
+    """Covariance of the Laplace approximation and a square root of it.
+
+    ``hess`` is the (finite-difference, so not exactly symmetric) Hessian of -logp in
+    the unconstrained space. Its eigenvalues are clipped to ``[1, max_curvature]``: a
+    flat or non-convex direction (a MAP that is not a clean optimum) gets unit variance,
+    which the mass-matrix adaptation then corrects; a curvature above ``max_curvature``
+    (sd < 1e-5) gets that one, so the covariance stays positive definite in float64
+    (a rockfill recovery replicate gave one for which Cholesky failed). Non-finite
+    entries count as 0 (no curvature known). Returns ``(cov, chol)`` with
+    ``chol @ chol.T == cov``.
+    """
+    hess = np.where(np.isfinite(hess), hess, 0.0)
+    w, v = np.linalg.eigh(0.5 * (hess + hess.T))
+    w = np.clip(w, 1.0, max_curvature)
+    cov = (v / w) @ v.T
+    return 0.5 * (cov + cov.T), v / np.sqrt(w)
 
 
 def _slice(raveled, name: str) -> slice:
@@ -613,14 +626,18 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
 
 
 def _numpyro_kwargs(cov):
-    """numpyro settings: a dense mass matrix that starts at the Laplace ``cov``.
+    """numpyro settings: a dense mass matrix that starts at the Laplace ``cov``, and
+    the chains start exactly at their Laplace draws.
 
     Starting from the identity instead, numpyro's first tuning draws ran at the
     maximum tree depth (1023 leapfrog steps of ~15-25 ms each on the rockfill
-    programme). The chains run one after the other (one compilation, no extra
-    devices).
+    programme). ``jitter=False``: PyMC's JAX samplers otherwise add U(-1, 1) to every
+    unconstrained coordinate of ``initvals``, hundreds of posterior sds away on this
+    model (rockfill: step size 2.6e-6 after the first tuning draw, then tree depth 10
+    on every draw; without the jitter 2.3 then 0.4). The chains run one after the
+    other (one compilation, no extra devices).
     """
-    return {"chain_method": "sequential",
+    return {"chain_method": "sequential", "jitter": False,
             "nuts_kwargs": {"dense_mass": True, "inverse_mass_matrix": jnp.asarray(cov)}}
 
 
