@@ -137,7 +137,7 @@ def test_joint_logp_gradient_matches_finite_differences(joint):
 
 
 def test_curves_must_name_programme_tests_and_one_initial_grading():
-    from bayesgran.inference.joint_spec import lambda_after_breakage
+    from bayesgran.evolution.laws import lambda_after_breakage
 
     pytest.importorskip("jax")
     from bayesgran.inference.joint import curve_tests

@@ -27,6 +27,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..evolution.laws import b_lambda_from_work
+
 __all__ = [
     "CAMBRIA_SAND",
     "CHANGHE_ROCKFILL",
@@ -152,8 +154,8 @@ def state_parameter(e, p, e_cs0, N, lam, xp=np):
 
 
 def breakage_index(w_p, b, xp=np):
-    """B_lambda (T8.15): ``W_p / (b pr + W_p)``; w_p in kPa."""
-    return w_p / (b * PR + w_p)
+    """B_lambda (T8.15): ``W_p / (b pr + W_p)`` with pr = :data:`PR`; w_p in kPa."""
+    return b_lambda_from_work(w_p, b, PR)
 
 
 def critical_void_ratio(b_lambda, e_cs_ref, a, xp=np):

@@ -34,7 +34,8 @@ import numpy as np
 
 from .._math import NUMPY
 
-__all__ = ["Law", "LAWS", "get_law", "lambda_initial_uniform", "b_lambda_from_work"]
+__all__ = ["Law", "LAWS", "get_law", "lambda_initial_uniform", "b_lambda_from_work",
+           "lambda_after_breakage"]
 
 KAPPA_ULTIMATE = 0.35
 """kappa_p of the ultimate (fractal) grading in T6.9, thesis ch. 6."""
@@ -58,6 +59,12 @@ def lambda_initial_uniform(rd):
 def b_lambda_from_work(w_p, b, pr=1.0):
     """Relative PSD index B_lambda = W_p / (b pr + W_p) (T8.15); W_p, pr in kPa."""
     return w_p / (b * pr + w_p)
+
+
+def lambda_after_breakage(lambda_pi, lambda_pu, b_lambda):
+    """lambda_p of the current PSD, T8.11 solved for it: ``lambda_pi - B_lambda
+    (lambda_pi - lambda_pu)`` (-). Plain arithmetic: NumPy, PyTensor and JAX arrays."""
+    return lambda_pi - b_lambda * (lambda_pi - lambda_pu)
 
 
 @dataclass(frozen=True)
@@ -97,8 +104,8 @@ def _power_work(s, p, xp):
 
 
 def _b_lambda_work(s, p, xp):
-    li, lu = p["lambda_initial"], p["lambda_ultimate"]
-    return li - (li - lu) * s / (p["b"] * p["pr"] + s)
+    return lambda_after_breakage(p["lambda_initial"], p["lambda_ultimate"],
+                                 b_lambda_from_work(s, p["b"], p["pr"]))
 
 
 LAWS: dict[str, Law] = {law.name: law for law in (

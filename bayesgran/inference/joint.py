@@ -48,9 +48,10 @@ import pymc as pm
 import pytensor.tensor as pt
 
 from ..errors import DataError, SceneError
+from ..evolution.laws import lambda_after_breakage
 from ..psd.models import get_model
 from .calibrate import build_model, size_grid
-from .joint_spec import PSD_PRIORS, PsdAfterTests, lambda_after_breakage
+from .joint_spec import PSD_PRIORS, PsdAfterTests
 from .priors import make_prior
 from .sieve import class_probabilities, sieve_arrays, simulate_passing
 from .triaxial import (TriaxialSpec, _thinned, add_triaxial_results, contraction, fisher_groups,
@@ -58,8 +59,7 @@ from .triaxial import (TriaxialSpec, _thinned, add_triaxial_results, contraction
                        sample_triaxial, triaxial_block, triaxial_coords)
 
 __all__ = ["PSD_PRIORS", "PsdAfterTests", "build_joint_model", "calibrate_joint",
-           "curve_tests", "joint_identification", "lambda_after_breakage",
-           "predict_psds"]
+           "curve_tests", "joint_identification", "predict_psds"]
 
 
 def curve_tests(curves, test_names: Sequence[str], source=None) -> np.ndarray:

@@ -11,17 +11,11 @@ from dataclasses import dataclass, field
 from ..psd.indices import lambda_from_d632, ultimate_d632
 from .calibrate import CalibrationSpec
 
-__all__ = ["PSD_PRIORS", "PsdAfterTests", "lambda_after_breakage"]
+__all__ = ["PSD_PRIORS", "PsdAfterTests"]
 
 PSD_PRIORS = ("lambda_pi", "kappa_p", "concentration")
 """Parameters of the sieve block that take a prior in the scene's [priors]: lambda_p of
 the initial grading, kappa_p of every curve, the Dirichlet-multinomial concentration."""
-
-
-def lambda_after_breakage(lambda_pi, lambda_pu, b_lambda):
-    """lambda_p of the current PSD, T8.11 solved for it: ``lambda_pi - B_lambda
-    (lambda_pi - lambda_pu)`` (-). Plain arithmetic: NumPy, PyTensor and JAX arrays."""
-    return lambda_pi - b_lambda * (lambda_pi - lambda_pu)
 
 
 @dataclass(frozen=True)
