@@ -295,6 +295,22 @@ def test_isotropic_fit_recovers_the_icl_of_exact_data():
         assert fit["lam"] == pytest.approx(truth.lam, rel=1e-5)
 
 
+def test_isotropic_fit_gives_no_start_where_the_icl_is_a_ridge():
+    """Tests far below p_ICL fix only lam / p_ICL: no start values, not a runaway fit
+    (recovery replicate 9 of the rockfill study: N = 3.04, lam = 0.211, p_ICL = 28 MPa)."""
+    truth = dict(CHANGHE_ROCKFILL._asdict(), N=3.0430994613399847, lam=0.21139293461394143)
+    p = np.geomspace(50, 4000, 15)
+    e = cm.icl_void_ratio(p, cm.icl_pressure(0.35, truth["N"], truth["lam"]), truth["N"],
+                          truth["lam"])
+    e = e + 0.0028 * np.random.default_rng(9).standard_normal(p.size)
+    tests = [TriaxialTest("A", True, 100.0, np.array([0.01, 0.02, 0.03]), np.ones(3),
+                          eps_v=np.ones(3), metadata={"e_init": 0.35})]
+    prog = tx.programme(tests, [IsotropicTest(e, p, metadata={"e_init": 0.35})])
+    spec = tx.TriaxialSpec(free=("N", "lam"), fixed={
+        n: truth[n] for n in PARAM_NAMES if n not in ("N", "lam")})
+    assert tx.isotropic_fit(prog, spec) == {}
+
+
 def test_start_values_do_not_touch_the_model():
     """The ICL start goes to the optimiser, not to model.set_initval: PyMC's
     log-likelihood computation after sampling refuses models with set initial values."""

@@ -378,7 +378,15 @@ def isotropic_fit(prog: Programme, spec: TriaxialSpec) -> dict[str, float]:
     optimiser can settle on a mode whose ICL misses the isotropic data (measured on
     Cambria sand: every start ended at lam = 2.1 against 1.12, with a fitted void-ratio
     noise of 0.12 against 0.002). A grid over ln N in [-3, 20] and ln lam in
-    [ln 0.02, ln 5], then ``scipy.optimize.least_squares`` in (ln N, ln lam).
+    [ln 0.02, ln 5], then ``scipy.optimize.least_squares`` in (ln N, ln lam) within
+    those bounds.
+
+    Returns ``{}`` (no start values: the optimiser starts from the priors) when the
+    fit ends on a bound. That is the case of tests that stay well below p_ICL: there
+    ``e ~ e_init (1 - lam p / p_ICL)``, so the data fix only lam / p_ICL, and the
+    least-squares solution runs along that ridge (measured on a rockfill recovery
+    replicate with p_ICL = 28 MPa and tests to 4 MPa: N = 3e76, lam = 12.3 without
+    bounds, which left every one of the 64 optimiser starts far from the posterior).
     """
     from scipy.optimize import least_squares
 
@@ -397,10 +405,13 @@ def isotropic_fit(prog: Programme, spec: TriaxialSpec) -> dict[str, float]:
             r = cm.icl_void_ratio(p, cm.icl_pressure(e_init, N, lam), N, lam) - e
         return np.where(np.isfinite(r), r, 10.0)
 
-    grid = [(a, b) for a in np.arange(-3.0, 20.01, 0.25)
-            for b in np.linspace(np.log(0.02), np.log(5.0), 40)]
+    lower, upper = np.array([-3.0, np.log(0.02)]), np.array([20.0, np.log(5.0)])
+    grid = [(a, b) for a in np.arange(lower[0], upper[0] + 0.01, 0.25)
+            for b in np.linspace(lower[1], upper[1], 40)]
     z0 = min(grid, key=lambda z: float(np.sum(resid(np.array(z)) ** 2)))
-    z = least_squares(resid, np.array(z0)).x
+    z = least_squares(resid, np.array(z0), bounds=(lower, upper)).x
+    if np.any(np.isclose(z, lower, rtol=0, atol=1e-6) | np.isclose(z, upper, rtol=0, atol=1e-6)):
+        return {}
     return {n: float(np.exp(z[i])) for i, n in enumerate(("N", "lam")) if n in free}
 
 
