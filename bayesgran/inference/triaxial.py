@@ -579,8 +579,8 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
     parameters of this model are strongly correlated (e.g. N and lam, H0 and G0), and
     a diagonal mass matrix needs trajectories of 256 leapfrog steps or more (measured
     on the rockfill programme), against ~2^3-2^4 with the dense one. PyMC: the dense
-    matrix keeps adapting during tuning; numpyro: its own dense adaptation, started
-    from the same Laplace covariance.
+    matrix keeps adapting during tuning; numpyro: the Laplace covariance kept fixed
+    (see ``_numpyro_kwargs``).
     Returns InferenceData with the pointwise log-likelihood and the simulation
     counts: per kept draw in ``sample_stats`` (``"pymc"`` only) and, for every
     sampler, ``simulations_total`` / ``simulation_failures_total`` in
@@ -637,19 +637,28 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
 
 
 def _numpyro_kwargs(cov):
-    """numpyro settings: a dense mass matrix that starts at the Laplace ``cov``, and
-    the chains start exactly at their Laplace draws.
+    """numpyro settings: the Laplace ``cov`` as a fixed dense mass matrix (only the step
+    size is tuned), and the chains start exactly at their Laplace draws.
 
-    Starting from the identity instead, numpyro's first tuning draws ran at the
-    maximum tree depth (1023 leapfrog steps of ~15-25 ms each on the rockfill
-    programme). ``jitter=False``: PyMC's JAX samplers otherwise add U(-1, 1) to every
-    unconstrained coordinate of ``initvals``, hundreds of posterior sds away on this
-    model (rockfill: step size 2.6e-6 after the first tuning draw, then tree depth 10
-    on every draw; without the jitter 2.3 then 0.4). The chains run one after the
-    other (one compilation, no extra devices).
+    Measured on the rockfill programme (13 unconstrained parameters):
+
+    - starting from the identity, the first tuning draws ran at the maximum tree depth
+      (1023 leapfrog steps of ~15-25 ms each);
+    - PyMC's JAX path adds U(-1, 1) to every unconstrained coordinate of ``initvals``
+      unless ``jitter=False``: hundreds of posterior sds here (step size 2.6e-6 after
+      the first tuning draw, then tree depth 10 on every draw);
+    - numpyro's windowed dense adaptation replaces ``cov`` by the sample covariance of
+      each window: with 100 tuning draws the step size went from 0.4-0.6 (7-15 leapfrog
+      steps, Laplace matrix) to 0.046 (63 steps) after the last window, and 4 chains of
+      400 + 400 had not finished after 37 CPU minutes; PyMC's 4 chains sampled in
+      878 s on 2 cores (its adaptation keeps the Laplace matrix as a prior of
+      weight 10).
+
+    The chains run one after the other (one compilation, no extra devices).
     """
     return {"chain_method": "sequential", "jitter": False,
-            "nuts_kwargs": {"dense_mass": True, "inverse_mass_matrix": jnp.asarray(cov)}}
+            "nuts_kwargs": {"dense_mass": True, "inverse_mass_matrix": jnp.asarray(cov),
+                            "adapt_mass_matrix": False}}
 
 
 def _drop_warmup(idata):
