@@ -232,12 +232,13 @@ def summary(records: list[dict], names) -> dict:
             "rmse": float(np.sqrt(np.mean([(x["mean"] - x["truth"]) ** 2 for x in p]))),
             "median_width": float(np.median([x["q95"] - x["q05"] for x in p])),
             "covered": k, "n": n, "binom_p": float(binomtest(k, n, LEVEL).pvalue)}
-    ev = [r["evaluations"] for r in records]
-    known = None not in ev
+    ev = [r["evaluations"] for r in records if r["evaluations"] is not None]
+    known = bool(ev)
     wall = [r["wall_seconds"] for r in records]
     out = {"n": n, "replicates": [r["replicate"] for r in records],
            "evaluations_median": float(np.median(ev)) if known else None,
            "evaluations_range": [min(ev), max(ev)] if known else None,
+           "evaluations_n": len(ev),
            "wall_median": float(np.median(wall)), "wall_range": [min(wall), max(wall)],
            "parameters": params}
     if records[0]["method"] == "grainlearning":
@@ -283,6 +284,8 @@ def cost_lines(table: dict) -> list[str]:
         ev = ("missing" if s["evaluations_median"] is None else
               f"{s['evaluations_median']:.0f} [{s['evaluations_range'][0]}, "
               f"{s['evaluations_range'][1]}]")
+        if s["evaluations_median"] is not None and s["evaluations_n"] < s["n"]:
+            ev += f" (of the {s['evaluations_n']} replicates that record it)"
         lines.append(f"| {m} | {s['n']} | {ev} | {s['wall_median']:.1f} "
                      f"[{s['wall_range'][0]:.1f}, {s['wall_range'][1]:.1f}] | "
                      f"{_cost_note(s)} |")
