@@ -313,8 +313,15 @@ def test_isotropic_fit_gives_no_start_where_the_icl_is_a_ridge():
 
 def test_start_values_do_not_touch_the_model():
     """The ICL start goes to the optimiser, not to model.set_initval: PyMC's
-    log-likelihood computation after sampling refuses models with set initial values."""
-    prog = _small_programme()
+    log-likelihood computation after sampling refuses models with set initial values.
+    (An isotropic test that reaches p_ICL: the shipped one stops below it, on the ICL
+    ridge, where isotropic_fit gives no start values.)"""
+    truth = CHANGHE_ROCKFILL
+    p = np.geomspace(50, 20000, 15)
+    e = cm.icl_void_ratio(p, cm.icl_pressure(0.35, truth.N, truth.lam), truth.N, truth.lam)
+    tests = [t for t in read_triaxial_csv(DATA / "changhe_rockfill_triaxial.csv")
+             if t.name == "D1200"]
+    prog = tx.programme(tests, [IsotropicTest(e, p, metadata={"e_init": 0.35})])
     spec = _spec(free=("lam", "N", "G0"))
     model = tx.build_triaxial_model(prog, spec)
     assert all(v is None for v in model.rvs_to_initial_values.values())
