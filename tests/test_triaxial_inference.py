@@ -18,9 +18,13 @@ from bayesgran.io_triaxial import IsotropicTest, TriaxialTest, read_isotropic_cs
 DATA = Path(__file__).resolve().parents[1] / "data"
 
 
+def _small_programme_tests(names):
+    return [t for t in read_triaxial_csv(DATA / "changhe_rockfill_triaxial.csv")
+            if t.name in names]
+
+
 def _small_programme(names=("D1200", "U1200"), iso=True):
-    tests = [t for t in read_triaxial_csv(DATA / "changhe_rockfill_triaxial.csv")
-             if t.name in names]
+    tests = _small_programme_tests(names)
     isotropic = read_isotropic_csv(DATA / "changhe_rockfill_isotropic.csv") if iso else []
     return tx.programme(tests, isotropic)
 
@@ -278,19 +282,28 @@ def test_identification_per_test_group():
     assert r["posterior_log_contraction"] == pytest.approx([1 - 1e-4] * 5, abs=1e-3)
 
 
+def _icl_programme(N, lam, e_init, p, noise=0.0, tests=None):
+    """Isotropic void ratios on the ICL through ``e_init`` at ``p`` (kPa), plus
+    N(0, noise) (seed 9); with ``tests`` (default: one dummy drained test)."""
+    e = cm.icl_void_ratio(p, cm.icl_pressure(e_init, N, lam), N, lam)
+    e = e + noise * np.random.default_rng(9).standard_normal(p.size)
+    tests = tests or [TriaxialTest("A", True, 100.0, np.array([0.01, 0.02, 0.03]),
+                                   np.ones(3), eps_v=np.ones(3), metadata={"e_init": e_init})]
+    return tx.programme(tests, [IsotropicTest(e, p, metadata={"e_init": e_init})])
+
+
+def _icl_spec(truth):
+    return tx.TriaxialSpec(free=("N", "lam"), fixed={
+        n: truth[n] for n in PARAM_NAMES if n not in ("N", "lam")})
+
+
 def test_isotropic_fit_recovers_the_icl_of_exact_data():
     from bayesgran.constitutive import CAMBRIA_SAND
 
     for truth, e_init, p in ((CHANGHE_ROCKFILL, 0.35, np.geomspace(50, 4000, 15)),
                              (CAMBRIA_SAND, 0.52, np.geomspace(500, 70000, 15))):
-        e = cm.icl_void_ratio(p, cm.icl_pressure(e_init, truth.N, truth.lam), truth.N,
-                              truth.lam)
-        tests = [TriaxialTest("A", True, 100.0, np.array([0.01, 0.02, 0.03]), np.ones(3),
-                              eps_v=np.ones(3), metadata={"e_init": e_init})]
-        prog = tx.programme(tests, [IsotropicTest(e, p, metadata={"e_init": e_init})])
-        spec = tx.TriaxialSpec(free=("N", "lam"), fixed={
-            n: getattr(truth, n) for n in PARAM_NAMES if n not in ("N", "lam")})
-        fit = tx.isotropic_fit(prog, spec)
+        prog = _icl_programme(truth.N, truth.lam, e_init, p)
+        fit = tx.isotropic_fit(prog, _icl_spec(truth._asdict()))
         assert fit["N"] == pytest.approx(truth.N, rel=1e-4)
         assert fit["lam"] == pytest.approx(truth.lam, rel=1e-5)
 
@@ -299,16 +312,9 @@ def test_isotropic_fit_gives_no_start_where_the_icl_is_a_ridge():
     """Tests far below p_ICL fix only lam / p_ICL: no start values, not a runaway fit
     (recovery replicate 9 of the rockfill study: N = 3.04, lam = 0.211, p_ICL = 28 MPa)."""
     truth = dict(CHANGHE_ROCKFILL._asdict(), N=3.0430994613399847, lam=0.21139293461394143)
-    p = np.geomspace(50, 4000, 15)
-    e = cm.icl_void_ratio(p, cm.icl_pressure(0.35, truth["N"], truth["lam"]), truth["N"],
-                          truth["lam"])
-    e = e + 0.0028 * np.random.default_rng(9).standard_normal(p.size)
-    tests = [TriaxialTest("A", True, 100.0, np.array([0.01, 0.02, 0.03]), np.ones(3),
-                          eps_v=np.ones(3), metadata={"e_init": 0.35})]
-    prog = tx.programme(tests, [IsotropicTest(e, p, metadata={"e_init": 0.35})])
-    spec = tx.TriaxialSpec(free=("N", "lam"), fixed={
-        n: truth[n] for n in PARAM_NAMES if n not in ("N", "lam")})
-    assert tx.isotropic_fit(prog, spec) == {}
+    prog = _icl_programme(truth["N"], truth["lam"], 0.35, np.geomspace(50, 4000, 15),
+                          noise=0.0028)
+    assert tx.isotropic_fit(prog, _icl_spec(truth)) == {}
 
 
 def test_start_values_do_not_touch_the_model():
@@ -316,12 +322,9 @@ def test_start_values_do_not_touch_the_model():
     log-likelihood computation after sampling refuses models with set initial values.
     (An isotropic test that reaches p_ICL: the shipped one stops below it, on the ICL
     ridge, where isotropic_fit gives no start values.)"""
-    truth = CHANGHE_ROCKFILL
-    p = np.geomspace(50, 20000, 15)
-    e = cm.icl_void_ratio(p, cm.icl_pressure(0.35, truth.N, truth.lam), truth.N, truth.lam)
-    tests = [t for t in read_triaxial_csv(DATA / "changhe_rockfill_triaxial.csv")
-             if t.name == "D1200"]
-    prog = tx.programme(tests, [IsotropicTest(e, p, metadata={"e_init": 0.35})])
+    prog = _icl_programme(CHANGHE_ROCKFILL.N, CHANGHE_ROCKFILL.lam, 0.35,
+                          np.geomspace(50, 20000, 15),
+                          tests=_small_programme_tests(("D1200",)))
     spec = _spec(free=("lam", "N", "G0"))
     model = tx.build_triaxial_model(prog, spec)
     assert all(v is None for v in model.rvs_to_initial_values.values())
