@@ -307,6 +307,7 @@ def test_failed_replicates_are_recorded_and_left_out(tmp_path, monkeypatch, n_ok
     covered = study["covered_90"].values[n_failed:]
     expected = covered.mean(axis=0) if n_ok else np.full(3, np.nan)
     np.testing.assert_array_equal(study["coverage_90"].values, expected)
+    assert f"{n_ok} of 4 replicates calibrated" in summary.format_summary(study)
     page = build_study_report(study, tmp_path / "report").read_text()
     assert ("No replicate calibrated" in page) == (n_ok == 0)
     assert (tmp_path / "report" / "figures" / "sbc_ranks.png").exists() == (n_ok > 0)
@@ -330,3 +331,14 @@ def test_resume_accepts_the_scene_values_named_explicitly(tmp_path):
     prepare_folder(again, resume=True)  # the same study: no StudyMismatchError
     assert json.loads((out / "manifest.json").read_text())["study"]["sampler"] == {
         "draws": 40, "tune": 500, "chains": 4, "target_accept": 0.9}
+
+
+def test_convergence_flags_count_stuck_chains_among_the_calibrated_replicates():
+    import xarray as xr
+    study = xr.Dataset({"failed": ("replicate", [0, 0, 1, 0]),
+                        "r_hat_max": ("replicate", [1.005, 1.7e7, np.nan, 1.02]),
+                        "ess_bulk_min": ("replicate", [900.0, 2.0, np.nan, 399.0])})
+    assert summary.convergence_flags(study) == {"r_hat_max": 1.7e7, "above_r_hat": 2,
+                                                "ess_min": 2.0, "below_ess": 2}
+    study["r_hat_max"][2] = 99.0  # a failed replicate's values are never counted
+    assert summary.convergence_flags(study)["r_hat_max"] == 1.7e7

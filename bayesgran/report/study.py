@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 
 from ..inference.store import atomic_write_text
 from ..study.sbc import expected_band
+from ..study.summary import convergence_flags
 from ._html import Figures, Sections, cell, num, table
 from .provenance import provenance_section
 from .results import ESS_MIN, RHAT_MAX
@@ -163,8 +164,7 @@ def _parameter_table(study: xr.Dataset) -> str:
 
 def _facts_table(study: xr.Dataset) -> str:
     a = study.attrs
-    ok = study["failed"] == 0
-    r_hat, ess = study["r_hat_max"].where(ok), study["ess_bulk_min"].where(ok)
+    flags = convergence_flags(study)
     facts = [("scene", f"{a['scene']} ({a['scene_file']})"),
              ("replicates", f"{a['n_replicates']} ({a['n_ok']} calibrated, "
                             f"{a['n_failed']} failed)"),
@@ -174,9 +174,9 @@ def _facts_table(study: xr.Dataset) -> str:
              ("divergences", f"{a['divergences_total']} in {a['replicates_with_divergences']} "
                              "replicates"),
              ("simulation failures", a["simulation_failures_total"]),
-             ("largest R-hat", f"{float(r_hat.max()):.3f} ({int((r_hat > RHAT_MAX).sum())} "
+             ("largest R-hat", f"{flags['r_hat_max']:.3f} ({flags['above_r_hat']} "
                                f"replicates above {RHAT_MAX})"),
-             ("smallest bulk ESS", f"{float(ess.min()):.0f} ({int((ess < ESS_MIN).sum())} "
+             ("smallest bulk ESS", f"{flags['ess_min']:.0f} ({flags['below_ess']} "
                                    f"replicates below {ESS_MIN})"),
              ("wall time per replicate", f"median {a['wall_seconds_median']:.1f} s, "
                                          f"total {a['wall_seconds_total'] / 60:.1f} min"),

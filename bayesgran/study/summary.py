@@ -30,10 +30,11 @@ import xarray as xr
 from scipy import stats
 
 from .. import __version__
+from ..report.results import ESS_MIN, RHAT_MAX
 from .replicate import StudyConfig, prior_rng, read_replicate, replicate_path, study_scene
 from .sbc import binomial_interval, default_bins, rank_counts, uniformity_test
 
-__all__ = ["summarise", "format_summary", "PRIOR_DRAWS"]
+__all__ = ["summarise", "format_summary", "convergence_flags", "PRIOR_DRAWS"]
 
 PRIOR_DRAWS = 20000
 """Prior draws behind the prior mean and variance (the contraction's reference)."""
@@ -182,6 +183,20 @@ def summarise(config: StudyConfig, bins: int | None = None) -> xr.Dataset:
     return study
 
 
+def convergence_flags(study: xr.Dataset) -> dict[str, float]:
+    """The calibrated replicates' worst diagnostics and how many miss the limits.
+
+    Returns the largest R-hat and smallest bulk ESS over the replicates that ran,
+    and the numbers of them with R-hat > ``RHAT_MAX`` or bulk ESS < ``ESS_MIN``
+    (``bayesgran.report.results``). A stuck chain is written as status "ok"; this is
+    where it shows.
+    """
+    ok = study["failed"] == 0
+    r_hat, ess = study["r_hat_max"].where(ok), study["ess_bulk_min"].where(ok)
+    return {"r_hat_max": float(r_hat.max()), "above_r_hat": int((r_hat > RHAT_MAX).sum()),
+            "ess_min": float(ess.min()), "below_ess": int((ess < ESS_MIN).sum())}
+
+
 def format_summary(study: xr.Dataset) -> str:
     """The study's per-parameter results and run facts as plain text (for a terminal)."""
     a = study.attrs
@@ -189,6 +204,9 @@ def format_summary(study: xr.Dataset) -> str:
              f"{a['divergences_total']} divergences in {a['replicates_with_divergences']} "
              f"replicates, {a['simulation_failures_total']} simulation failures, median "
              f"{a['wall_seconds_median']:.1f} s per replicate",
+             "convergence: {above_r_hat} calibrated replicates with R-hat > {r}, largest "
+             "{r_hat_max:.3g}; {below_ess} with bulk ESS < {e}, smallest {ess_min:.0f}".format(
+                 r=RHAT_MAX, e=ESS_MIN, **convergence_flags(study)),
              f"{'parameter':<16}{'cover 50 %':>15}{'cover 90 %':>15}{'SBC p':>9}"
              f"{'contraction (median)':>22}{'bias':>12}"]
     for name in study["parameter"].values:
