@@ -7,6 +7,7 @@ The studies that sample on Dask are in test_recover_dask.py.
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -342,3 +343,26 @@ def test_convergence_flags_count_stuck_chains_among_the_calibrated_replicates():
                                                 "ess_min": 2.0, "below_ess": 2}
     study["r_hat_max"][2] = 99.0  # a failed replicate's values are never counted
     assert summary.convergence_flags(study)["r_hat_max"] == 1.7e7
+
+
+def test_a_crashing_replicate_lets_the_others_finish_then_is_named():
+    from concurrent.futures import ThreadPoolExecutor, as_completed
+
+    from bayesgran.study.runner import ReplicateCrashError, collect
+
+    def replicate(i):
+        if i in (1, 3):
+            raise ValueError(f"bug in replicate {i}")
+        time.sleep(0.05 * i)  # finishes after the crashes
+        return {"replicate": i, "status": "ok", "wall_seconds": 0.1, "divergences": 0}
+
+    lines = []
+    with ThreadPoolExecutor(2) as pool:
+        futures = {pool.submit(replicate, i): i for i in range(5)}
+        with pytest.raises(ReplicateCrashError, match=r"2 of 5 .*replicates \[1, 3\]; "
+                           r"replicate 1: ValueError: bug in replicate 1\); the other 3") as err:
+            collect(futures, as_completed, lines.append)
+    assert all(f.done() and not f.cancelled() for f in futures)
+    assert isinstance(err.value.__cause__, ValueError)
+    assert sorted(line.split()[1] for line in lines if " ok " in line) == ["0", "2", "4"]
+    assert sum("Traceback" in line and "bug in replicate" in line for line in lines) == 2

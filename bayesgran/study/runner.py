@@ -21,6 +21,7 @@ import logging
 import math
 import shutil
 import time
+import traceback
 from pathlib import Path
 from typing import Callable, Mapping
 
@@ -31,8 +32,8 @@ from .adapters import make_adapter
 from .replicate import (StudyConfig, input_digests, reads_back, replicate_path, run_replicate,
                         study_scene)
 
-__all__ = ["DaskMissingError", "StudyMismatchError", "configure", "prepare_folder",
-           "pending_replicates", "run_replicates", "run_study"]
+__all__ = ["DaskMissingError", "ReplicateCrashError", "StudyMismatchError", "collect",
+           "configure", "prepare_folder", "pending_replicates", "run_replicates", "run_study"]
 
 MANIFEST = "manifest.json"
 SAMPLER_KEYS = ("draws", "tune", "chains", "target_accept")
@@ -41,6 +42,10 @@ SAMPLER_KEYS = ("draws", "tune", "chains", "target_accept")
 
 class StudyMismatchError(BayesgranError):
     """``--resume`` of a study folder whose manifest differs from the request."""
+
+
+class ReplicateCrashError(BayesgranError):
+    """Replicates raised an error that is neither a sampler nor a simulation failure."""
 
 
 class DaskMissingError(BayesgranError, ImportError):
@@ -193,29 +198,58 @@ def run_replicates(config: StudyConfig, indices, workers: int = 2,
         Called with one line per finished replicate.
 
     Returns the facts of the finished replicates (see
-    :func:`~bayesgran.study.replicate.run_replicate`). An exception in a replicate
-    cancels the remaining ones and propagates; the files written so far stay, so the
-    study can be resumed.
+    :func:`~bayesgran.study.replicate.run_replicate`). An unexpected exception in a
+    replicate (a bug: sampler and simulation failures are recorded as failed
+    replicates) does not stop the others; when all have ended,
+    :class:`ReplicateCrashError` names the ones that raised, and ``--resume`` reruns
+    only those.
     """
     Client, LocalCluster, as_completed = _dask()
-    cluster = None if scheduler else LocalCluster(n_workers=workers, threads_per_worker=1,
-                                                  processes=True, dashboard_address=None)
+    # no dashboard, and the scheduler's HTTP server (health, metrics) on a free local
+    # port: with the default 8787 a second study on the machine warns of a port clash
+    cluster = None if scheduler else LocalCluster(
+        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
     client = Client(scheduler or cluster)
     try:
-        futures = [client.submit(run_replicate, config, i, key=f"replicate-{i:05d}",
-                                 pure=False) for i in indices]
-        done = []
-        for future in as_completed(futures):
-            facts = future.result()
-            done.append(facts)
-            progress(f"replicate {facts['replicate']:5d} {facts['status']:6s} "
-                     f"{facts['wall_seconds']:6.1f} s, {facts['divergences']} divergences "
-                     f"({len(done)}/{len(futures)})")
-        return done
+        futures = {client.submit(run_replicate, config, i, key=f"replicate-{i:05d}",
+                                 pure=False): i for i in indices}
+        return collect(futures, as_completed, progress)
     finally:
         client.close()
         if cluster is not None:
             _close_quietly(cluster)
+
+
+def collect(futures: Mapping, as_completed: Callable, progress: Callable[[str], None]):
+    """Wait for replicate futures (future -> replicate index) as they finish.
+
+    Returns their facts; a future that raised is reported through ``progress`` and,
+    once every other one has ended, raised as :class:`ReplicateCrashError` (chained to
+    the first exception), so the replicates in flight are not lost.
+    """
+    done, crashed = [], {}
+    for future in as_completed(list(futures)):
+        try:
+            facts = future.result()
+        except Exception as exc:  # noqa: BLE001 - re-raised below, after the others end
+            crashed[futures[future]] = exc
+            progress(f"replicate {futures[future]:5d} raised an unexpected error:\n"
+                     + "".join(traceback.format_exception(exc)).rstrip())
+            continue
+        done.append(facts)
+        progress(f"replicate {facts['replicate']:5d} {facts['status']:6s} "
+                 f"{facts['wall_seconds']:6.1f} s, {facts['divergences']} divergences "
+                 f"({len(done) + len(crashed)}/{len(futures)})")
+    if crashed:
+        first = min(crashed)
+        raise ReplicateCrashError(
+            f"{len(crashed)} of {len(futures)} replicates raised an unexpected error "
+            f"(replicates {sorted(crashed)}; replicate {first}: "
+            f"{type(crashed[first]).__name__}: {crashed[first]}); the other "
+            f"{len(done)} are written, and --resume reruns only the ones without a file"
+        ) from crashed[first]
+    return done
 
 
 def _close_quietly(cluster) -> None:
