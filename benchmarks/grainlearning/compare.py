@@ -62,16 +62,31 @@ DEFAULT_BAYESGRAN = ("reports/bench/grainlearning/bayesgran/*/posterior.nc",
 LEVEL = 0.90
 
 
-def gl_records(root: Path = GL_DIR) -> dict[str, list[dict]]:
-    """Variant -> GrainLearning records (run_gl.py JSONs in ``root/VARIANT/``)."""
+def gl_records(root: Path = GL_DIR, failed: bool = False) -> dict[str, list[dict]]:
+    """Variant -> GrainLearning records (run_gl.py JSONs in ``root/VARIANT/``) of the runs
+    that gave a posterior, or (``failed``) of those GrainLearning stopped with an error."""
     out = {}
     if not root.is_dir():
         return out
     for folder in sorted(p for p in root.iterdir() if p.is_dir() and p.name != "data"):
         records = [json.loads(f.read_text()) for f in sorted(folder.glob("*.json"))]
-        if records and records[0].get("method") == "grainlearning":
+        if not records or records[0].get("method") != "grainlearning":
+            continue
+        records = [r for r in records if (r.get("status", "ok") == "failed") == failed]
+        if records:
             out[f"GrainLearning {folder.name}"] = records
     return out
+
+
+def failure_lines(failures: dict[str, list[dict]]) -> list[str]:
+    """The runs GrainLearning stopped with an exception (no posterior)."""
+    if not failures:
+        return []
+    rows = [f"{m} {r['replicate']} (after {r['evaluations']} evaluations, "
+            f"{r['iterations']} iterations: {r['error']})"
+            for m, recs in failures.items() for r in recs]
+    return [f"GrainLearning stopped with an error, no posterior (these replicates are left "
+            f"out of every column): {'; '.join(rows)}.", ""]
 
 
 def bayesgran_record(path: Path, names: list[str]) -> dict | None:
@@ -174,18 +189,29 @@ def data_fingerprint(data) -> str:
                                 np.isfinite(q), iso_e, np.ones_like(iso_e, bool))
 
 
-def study_pairs(study: Path, names) -> tuple[dict[str, list[dict]], list[str], list[str]]:
+def study_pairs(study: Path, names):
     """Method -> records over the replicates that both bayesgran's study and GrainLearning
     ``main`` (``STUDY_GL/main``) calibrated, with every other variant of ``STUDY_GL`` that
-    has all of them; the unpaired replicates; the variants left out (incomplete)."""
-    gl = gl_records(STUDY_GL)
+    ran on all of them (a replicate one of these stopped with an error is left out of
+    every column); the unpaired replicates; the variants left out (incomplete); the
+    failed GrainLearning runs of the columns shown (:func:`gl_records`)."""
+    gl, gl_failed = gl_records(STUDY_GL), gl_records(STUDY_GL, failed=True)
     bg = [r for f in sorted(study.glob("replicates/rep_*.nc"))
           if (r := study_record(f, names)) is not None]
     main_gl = gl.get("GrainLearning main", [])
     common = {r["fingerprint"] for r in bg} & {r["fingerprint"] for r in main_gl}
-    unpaired = sorted({r["replicate"] for r in bg + main_gl if r["fingerprint"] not in common})
+    failed = {m: [r for r in recs if r["fingerprint"] in {b["fingerprint"] for b in bg}]
+              for m, recs in gl_failed.items()}
+    ran = {m: {r["fingerprint"] for r in gl.get(m, []) + failed.get(m, [])}
+           for m in {**gl, **failed}}
+    shown = [m for m in ran if common <= ran[m]]
+    failures = {m: failed[m] for m in shown if failed.get(m)}
+    common -= {r["fingerprint"] for recs in failures.values() for r in recs}
+    gone = {r["replicate"] for recs in failures.values() for r in recs}
+    unpaired = sorted({r["replicate"] for r in bg + main_gl
+                       if r["fingerprint"] not in common} - gone)
     if not common:
-        return {}, unpaired, []
+        return {}, unpaired, [], failures
     methods = {"bayesgran NUTS (recovery study)": bg, **gl}
     paired = {m: sorted((r for r in recs if r["fingerprint"] in common),
                         key=lambda r: r["replicate"]) for m, recs in methods.items()}
@@ -200,7 +226,7 @@ def study_pairs(study: Path, names) -> tuple[dict[str, list[dict]], list[str], l
             if any(not np.isclose(r["parameters"][n]["truth"], b["parameters"][n]["truth"],
                                   rtol=1e-12) for n in names):
                 raise SystemExit(f"{m} {r['replicate']}: another truth than the study's")
-    return paired, unpaired, left_out
+    return paired, unpaired, left_out, failures
 
 
 def outside_box(replicates) -> dict[str, list[str]]:
@@ -335,10 +361,11 @@ def per_replicate_lines(paired: dict, names) -> list[str]:
 
 
 def study_markdown(table: dict, paired: dict, names, unpaired, outside,
-                   left_out) -> list[str]:
+                   left_out, failures) -> list[str]:
     """Section 1: the recovery study's replicates (prior-drawn truths)."""
     lines = ["## 1. Recovery study: truths drawn from the study scene's prior, paired "
              "replicates", ""]
+    lines += failure_lines(failures)
     if not table:
         return lines + ["No replicate has results of both methods yet.", ""]
     n = next(iter(table.values()))["n"]
@@ -354,11 +381,11 @@ def study_markdown(table: dict, paired: dict, names, unpaired, outside,
             + rmse_lines(table, names) + per_replicate_lines(paired, names) + [""])
 
 
-def fixed_markdown(table: dict, names, rep0: dict) -> list[str]:
+def fixed_markdown(table: dict, names, rep0: dict, failures) -> list[str]:
     """Section 2: the fixed truth (table 8.1) and the noise replicates."""
     methods = list(table)
     lines = ["## 2. Fixed truth (table 8.1): the noise replicates of `make_replicates.py`",
-             "", *cost_lines(table), *coverage_lines(table, names, True),
+             "", *failure_lines(failures), *cost_lines(table), *coverage_lines(table, names, True),
              "", "### Posterior mean [90 % interval], medians over replicates", "",
              *_header(methods)]
     for name in names:
@@ -409,7 +436,7 @@ def main(argv=None) -> None:
         raise SystemExit(f"no run_gl.py results under {GL_DIR}: run run_gl.py first")
     names = list(next(iter(fixed_gl.values()))[0]["parameters"])
     patterns = args.bayesgran or DEFAULT_BAYESGRAN
-    paired, unpaired, left_out = study_pairs(Path(args.study), names)
+    paired, unpaired, left_out, failures = study_pairs(Path(args.study), names)
     study_table = {m: summary(recs, names) for m, recs in paired.items()}
     outside = outside_box(next(iter(study_table.values()))["replicates"] if paired else [])
     table, rep0, missing, found = fixed_truth(patterns, names)
@@ -417,6 +444,7 @@ def main(argv=None) -> None:
     (BENCH / "grainlearning_comparison.json").write_text(json.dumps(
         {"recovery_study": {"study": args.study, "summary": study_table, "paired": paired,
                             "unpaired": unpaired, "left_out": left_out,
+                            "gl_failures": failures,
                             "outside_gl_box": outside},
          "fixed_truth": {"summary": table, "replicate0": rep0,
                          "bayesgran_missing": missing}}, indent=2) + "\n")
@@ -424,8 +452,9 @@ def main(argv=None) -> None:
         ["# GrainLearning vs bayesgran on the synthetic rockfill programme", "",
          "Written by `benchmarks/grainlearning/compare.py` (method: its docstring and "
          "`benchmarks/grainlearning/README.md`).", "",
-         *study_markdown(study_table, paired, names, unpaired, outside, left_out),
-         *fixed_markdown(table, names, rep0)]) + "\n"
+         *study_markdown(study_table, paired, names, unpaired, outside, left_out,
+                         failures),
+         *fixed_markdown(table, names, rep0, gl_records(failed=True))]) + "\n"
     if not found:
         text += ("\nNo bayesgran result on these data sets was found "
                  f"({', '.join(patterns)}): the bayesgran column is missing.\n")

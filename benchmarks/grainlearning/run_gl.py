@@ -39,7 +39,9 @@ one batch run, reported separately) and the part of it spent in the model, the
 iterations and sigma per iteration, and from the final weighted ensemble (the last
 evaluated sample set with GrainLearning's weights): weighted mean, 5 % and 95 % weighted
 quantiles, ESS (1 / sum w^2), whether the 90 % interval covers the truth, and the most
-probable set. Run it on one core (README.md).
+probable set. A run that GrainLearning itself stops with an exception is written with
+``status`` "failed", its error and the evaluations it made (``compare.py`` lists it and
+leaves the replicate out of the paired tables). Run it on one core (README.md).
 """
 
 from __future__ import annotations
@@ -153,16 +155,29 @@ def calibrate(rep, forward, settings: dict, seed: int) -> dict:
     calib, to_theta = make_calibration(rep, forward, settings, seed, counts)
     log = io.StringIO()
     start = time.perf_counter()
+    error = None
     with contextlib.redirect_stdout(log), warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        calib.run()
+        try:
+            calib.run()
+        except Exception as exc:  # noqa: BLE001 - GrainLearning's own failure, recorded
+            error = f"{type(exc).__name__}: {exc}"
     wall = time.perf_counter() - start
+    if error is not None:
+        return {"method": "grainlearning", "status": "failed", "error": error,
+                "replicate": rep.name, "fingerprint": rep.fingerprint(),
+                "data": [str(p) for p in rep.paths], "seed": seed, "settings": settings,
+                "evaluations": counts["evaluations"],
+                "failed_evaluations": counts["failures"],
+                "iterations": len(calib.inference.sigma_list), "wall_seconds": wall,
+                "log_tail": log.getvalue().strip().splitlines()[-6:]}
     w = np.asarray(calib.inference.posterior, dtype=float)
     theta = to_theta(np.asarray(calib.system.param_data, dtype=float))
     names = list(rep.spec.free_in_order)
     sigmas = [float(np.ravel(v)[0]) for v in calib.inference.sigma_list]
     return {
-        "method": "grainlearning", "replicate": rep.name, "fingerprint": rep.fingerprint(),
+        "method": "grainlearning", "status": "ok", "replicate": rep.name,
+        "fingerprint": rep.fingerprint(),
         "data": [str(p) for p in rep.paths], "seed": seed,
         "settings": settings, "evaluations": counts["evaluations"],
         "failed_evaluations": counts["failures"], "iterations": len(sigmas),
@@ -222,6 +237,11 @@ def main(argv=None) -> None:
                       bayesgran_source=str(Path(rockfill.bayesgran_file()).parent))
         path = out_dir / f"{rep.name}.json"
         path.write_text(json.dumps(record, indent=2) + "\n")
+        if record["status"] == "failed":
+            print(f"{rep.name}: GrainLearning failed after {record['evaluations']} "
+                  f"evaluations, {record['iterations']} iterations: {record['error']} -> "
+                  f"{path}")
+            continue
         cover = sum(p["covered"] for p in record["parameters"].values())
         print(f"{rep.name}: {record['evaluations']} evaluations, {record['iterations']} "
               f"iterations ({record['stopped_by']}), {record['wall_seconds']:.1f} s, "
