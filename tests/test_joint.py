@@ -11,8 +11,9 @@ import pytest
 from bayesgran.errors import DataError, SceneError
 from bayesgran.scene import load_scene
 
+from scenes import DATA, write_scene
+
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT / "data"
 TESTS = ("D1200", "U1200")
 FREE = ("M", "a", "b")
 
@@ -178,12 +179,6 @@ du = 2.7
 """
 
 
-def _write(tmp_path, text):
-    path = tmp_path / "scene.toml"
-    path.write_text(text)
-    return path
-
-
 def test_shipped_joint_scene_is_valid_without_jax_import():
     import subprocess
     import sys
@@ -219,18 +214,18 @@ def test_joint_scene_errors_name_the_key(tmp_path, edit, key, fragment):
     text = SCENE.replace(*edit)
     assert text != SCENE
     with pytest.raises(SceneError, match=fragment) as err:
-        load_scene(_write(tmp_path, text))
+        load_scene(write_scene(tmp_path, text))
     assert err.value.key == key
 
 
 def test_psd_block_belongs_to_joint_scenes(tmp_path):
     text = SCENE.replace('kind = "joint_triaxial_psd"', 'kind = "triaxial"')
     with pytest.raises(SceneError, match="belongs to another scene kind") as err:
-        load_scene(_write(tmp_path, text))
+        load_scene(write_scene(tmp_path, text))
     assert err.value.key == "psd_after_tests"
     text = text.replace("[psd_after_tests]\ndu = 2.7\n", "")
     with pytest.raises(SceneError, match="only such a scene") as err:
-        load_scene(_write(tmp_path, text))
+        load_scene(write_scene(tmp_path, text))
     assert err.value.key == "data.psd"
 
 
@@ -260,7 +255,7 @@ def test_joint_scene_runs_and_reports(tmp_path):
                      "predictive_draws = 10")
             + "[sampler]\ndraws = 20\ntune = 20\nchains = 1\ncores = 1\nrandom_seed = 3\n")
     out = tmp_path / "out"
-    assert main(["run", str(_write(tmp_path, text)), "--out", str(out), "--quiet"]) == 0
+    assert main(["run", str(write_scene(tmp_path, text)), "--out", str(out), "--quiet"]) == 0
     idata = az.from_netcdf(out / "posterior.nc")
     post = idata.posterior
     assert post.attrs["scene_kind"] == "triaxial"

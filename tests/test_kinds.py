@@ -1,7 +1,5 @@
 """Scene kinds weibull, breakage_matrix and markov: validation and end-to-end runs."""
 
-from pathlib import Path
-
 import pytest
 
 from bayesgran._arviz import az
@@ -9,14 +7,7 @@ from bayesgran.cli import main
 from bayesgran.errors import SceneError
 from bayesgran.scene import load_scene
 
-DATA = Path("data").resolve()
-
-
-def _scene(tmp_path, text):
-    path = tmp_path / "scene.toml"
-    path.write_text(text)
-    return path
-
+from scenes import MARKOV, MATRIX, WEIBULL, write_scene
 
 FAST = """
 [sampler]
@@ -26,36 +17,9 @@ chains = 4
 cores = 2
 random_seed = 1
 """
-SCENES = {
-    "weibull": f"""
-[scene]
-kind = "weibull"
-[data]
-path = "{DATA}/crushing_silica_sand_synthetic.csv"
-[strength]
-d0_mm = 1.5
-""",
-    "breakage_matrix": f"""
-[scene]
-kind = "breakage_matrix"
-[data]
-path = "{DATA}/breakage_matrix_ch4.csv"
-mixtures = "{DATA}/mixtures_ch4.csv"
-replicates = ["Tm1", "Tm2", "Tm3"]
-""",
-    "markov": f"""
-[scene]
-kind = "markov"
-[data]
-path = "{DATA}/markov_silica_sand_synthetic.csv"
-[markov]
-d_min_mm = 1.4
-d_max_mm = 1.7
-d0_mm = 1.5
-e0 = 0.67
-xi = 0.75
-""",
-}
+SCENES = {"weibull": WEIBULL,
+          "breakage_matrix": MATRIX + 'replicates = ["Tm1", "Tm2", "Tm3"]\n',
+          "markov": MARKOV + "xi = 0.75\n"}
 
 
 @pytest.mark.parametrize("text, key, fragment", [
@@ -71,13 +35,13 @@ xi = 0.75
 ])
 def test_kind_scene_errors_name_the_key(tmp_path, text, key, fragment):
     with pytest.raises(SceneError, match=fragment) as err:
-        load_scene(_scene(tmp_path, text))
+        load_scene(write_scene(tmp_path, text))
     assert err.value.key == key
 
 
 def test_missing_replicate_fails_before_sampling(tmp_path, capsys):
     text = SCENES["breakage_matrix"].replace('"Tm3"]', '"Tm9"]')
-    assert main(["run", str(_scene(tmp_path, text)), "--out", str(tmp_path / "out")]) == 2
+    assert main(["run", str(write_scene(tmp_path, text)), "--out", str(tmp_path / "out")]) == 2
     assert "Tm9" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
@@ -86,7 +50,7 @@ def test_missing_replicate_fails_before_sampling(tmp_path, capsys):
 @pytest.mark.parametrize("kind", sorted(SCENES))
 def test_kind_scene_runs_and_reports_from_the_file(tmp_path, kind):
     out = tmp_path / "out"
-    assert main(["run", str(_scene(tmp_path, SCENES[kind] + FAST)), "--out", str(out),
+    assert main(["run", str(write_scene(tmp_path, SCENES[kind] + FAST)), "--out", str(out),
                  "--quiet"]) == 0
     idata = az.from_netcdf(out / "posterior.nc")
     assert idata.posterior.attrs["scene_kind"] == kind

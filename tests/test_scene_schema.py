@@ -18,7 +18,8 @@ from bayesgran import scene as scene_module
 from bayesgran.errors import SceneError
 from bayesgran.scene import load_scene
 
-DATA = Path(__file__).resolve().parents[1] / "data"
+from scenes import DATA, MARKOV, MATRIX, TRIAXIAL, TRUTH, WEIBULL, write_scene
+
 PSD = f'[data]\npath = "{DATA}/bard1993_synthetic.csv"\n'
 EVOLUTION = PSD + """
 [evolution]
@@ -40,63 +41,8 @@ units = "kPa"
 law = "hyperbolic_work"
 lambda_initial_from_rd = true
 """
-WEIBULL = f"""
-[scene]
-kind = "weibull"
-[data]
-path = "{DATA}/crushing_silica_sand_synthetic.csv"
-[strength]
-d0_mm = 1.5
-"""
-MARKOV = f"""
-[scene]
-kind = "markov"
-[data]
-path = "{DATA}/markov_silica_sand_synthetic.csv"
-[markov]
-d_min_mm = 1.4
-d_max_mm = 1.7
-d0_mm = 1.5
-e0 = 0.67
-"""
-MATRIX = f"""
-[scene]
-kind = "breakage_matrix"
-[data]
-path = "{DATA}/breakage_matrix_ch4.csv"
-mixtures = "{DATA}/mixtures_ch4.csv"
-"""
-TRIAXIAL = f"""
-[scene]
-kind = "triaxial"
-[data]
-path = "{DATA}/changhe_rockfill_triaxial.csv"
-isotropic = "{DATA}/changhe_rockfill_isotropic.csv"
-[triaxial]
-free = ["G0", "M", "H0"]
-truth_path = "{DATA}/triaxial_truth.csv"
-truth_material = "changhe_rockfill"
-[triaxial.fixed]
-mu = 0.1
-lam = 0.2
-N = 2.05
-e_cs_ref = 0.59
-a = 1.0
-b = 1055.0
-m = 0.3
-d0 = 1.5
-n = 1.0
-"""
-
-
-def _write(tmp_path: Path, text: str) -> Path:
-    path = tmp_path / "bad_scene.toml"
-    path.write_text(text, encoding="utf-8")
-    return path
-
-
 def _refused(tmp_path: Path, text: str, key: str, fragment: str) -> SceneError:
-    path = _write(tmp_path, text)
+    path = write_scene(tmp_path, text)
     with pytest.raises(SceneError) as info:
         load_scene(path)
     message = str(info.value)
@@ -132,7 +78,7 @@ UNKNOWN = [
      "did you mean 'fredlund'?"),
     ("sampler method", PSD + '[sampler]\nmethod = "smcc"\n', "sampler.method",
      "did you mean 'smc'?"),
-    ("triaxial fixed", TRIAXIAL.replace("mu = 0.1\n", "mu = 0.1\ne_cs_rf = 0.6\n"),
+    ("triaxial fixed", TRIAXIAL.replace("mu = 0.1,", "mu = 0.1, e_cs_rf = 0.6,"),
      "triaxial.fixed.e_cs_rf", "did you mean 'e_cs_ref'?"),
 ]
 
@@ -150,7 +96,7 @@ MISSING = [
     ("mixtures", MATRIX.replace("mixtures_ch4.csv", "mixtures_nowhere.csv"), "data.mixtures"),
     ("isotropic", TRIAXIAL.replace("changhe_rockfill_isotropic", "nowhere_isotropic"),
      "data.isotropic"),
-    ("truth", TRIAXIAL.replace("triaxial_truth.csv", "nowhere_truth.csv"),
+    ("truth", (TRIAXIAL + TRUTH).replace("triaxial_truth.csv", "nowhere_truth.csv"),
      "triaxial.truth_path"),
 ]
 
@@ -218,12 +164,12 @@ def test_prior_without_parameter_names_its_key(tmp_path, text, key, fragment):
 def test_priors_of_inferred_parameters_are_accepted(tmp_path):
     markov = MARKOV.replace("e0 = 0.67", "e0 = 0.67\ninfer_k_c = true") + (
         '[priors]\nk_c = { dist = "Normal", mu = 0, sigma = 0.01 }\n')
-    assert load_scene(_write(tmp_path, markov)).kind_spec.infer_k_c
+    assert load_scene(write_scene(tmp_path, markov)).kind_spec.infer_k_c
     weibull = WEIBULL.replace("d0_mm = 1.5", 'd0_mm = 1.5\ninfer = ["k_c"]') + (
         '[priors]\nk_c = { dist = "Normal", mu = 0.2, sigma = 0.1 }\n')
-    assert "k_c" in load_scene(_write(tmp_path, weibull)).kind_spec.priors
+    assert "k_c" in load_scene(write_scene(tmp_path, weibull)).kind_spec.priors
     law = EVOLUTION + '[evolution.lambda_p.priors]\na = { dist = "LogNormal", mu = 0, sigma = 1 }\n'
-    assert "a" in load_scene(_write(tmp_path, law)).evolution.laws["lambda_p"].priors
+    assert "a" in load_scene(write_scene(tmp_path, law)).evolution.laws["lambda_p"].priors
 
 
 def test_free_parameter_without_default_prior(tmp_path, monkeypatch):
@@ -236,7 +182,7 @@ def test_free_parameter_without_default_prior(tmp_path, monkeypatch):
     monkeypatch.setattr(scene_module, "default_priors", without_kappa)
     _refused(tmp_path, PSD, "priors.kappa_p", "has no default prior")
     given = PSD + '[priors]\nkappa_p = { dist = "LogNormal", mu = 0, sigma = 1 }\n'
-    assert load_scene(_write(tmp_path, given)).spec.priors["kappa_p"]["dist"] == "LogNormal"
+    assert load_scene(write_scene(tmp_path, given)).spec.priors["kappa_p"]["dist"] == "LogNormal"
 
 
 # --- units -----------------------------------------------------------------------------------
@@ -268,9 +214,9 @@ def test_unit_mismatch_names_the_key_and_the_unit(tmp_path, text, key, fragment)
 
 
 def test_agreeing_units_are_accepted(tmp_path):
-    scene = load_scene(_write(tmp_path, EVOLUTION))
+    scene = load_scene(write_scene(tmp_path, EVOLUTION))
     assert scene.evolution.scale == 0.001 and scene.evolution.units == "MPa"
-    scene = load_scene(_write(tmp_path, ENERGY))  # kPa to kPa, scale 1 by default
+    scene = load_scene(write_scene(tmp_path, ENERGY))  # kPa to kPa, scale 1 by default
     assert scene.evolution.scale == 1.0
 
 
@@ -297,11 +243,12 @@ def test_bad_sampler_choice_names_its_key(tmp_path, text, key, fragment):
 
 
 def test_sampler_choice_is_read(tmp_path):
-    smc = load_scene(_write(tmp_path, PSD + '[sampler]\nmethod = "smc"\ndraws = 500\n')).sampler
+    smc = PSD + '[sampler]\nmethod = "smc"\ndraws = 500\n'
+    smc = load_scene(write_scene(tmp_path, smc)).sampler
     assert (smc.method, smc.draws, smc.nuts_sampler) == ("smc", 500, "pymc")
-    jax = load_scene(_write(tmp_path, PSD + '[sampler]\nnuts_sampler = "numpyro"\n')).sampler
+    jax = load_scene(write_scene(tmp_path, PSD + '[sampler]\nnuts_sampler = "numpyro"\n')).sampler
     assert (jax.method, jax.nuts_sampler) == ("nuts", "numpyro")
-    assert load_scene(_write(tmp_path, PSD)).sampler.method == "nuts"
+    assert load_scene(write_scene(tmp_path, PSD)).sampler.method == "nuts"
 
 
 def test_jax_sampler_not_installed(tmp_path, monkeypatch):
@@ -324,7 +271,7 @@ def test_blackjax_versions_pymc_cannot_drive(tmp_path, monkeypatch, version, ref
     if refused:
         _refused(tmp_path, text, "sampler.nuts_sampler", "PyMC issue 8367")
     else:
-        assert load_scene(_write(tmp_path, text)).sampler.nuts_sampler == "blackjax"
+        assert load_scene(write_scene(tmp_path, text)).sampler.nuts_sampler == "blackjax"
 
 
 # --- before anything runs --------------------------------------------------------------------
@@ -338,7 +285,7 @@ def test_validate_stops_at_the_schema(tmp_path, capsys, monkeypatch):
         raise AssertionError("the data were read although the scene is invalid")
 
     monkeypatch.setattr(kinds, "load_data", refuse)
-    path = _write(tmp_path, PSD + '[priors.kappa_p]\ndist = "LogNormal"\nmu = 0\nsd = 1\n')
+    path = write_scene(tmp_path, PSD + '[priors.kappa_p]\ndist = "LogNormal"\nmu = 0\nsd = 1\n')
     assert main(["validate", str(path)]) == 2
     err = capsys.readouterr().err
     assert "key 'priors.kappa_p.sd'" in err and "takes ['mu', 'sigma']" in err

@@ -12,26 +12,9 @@ from bayesgran.cli import main
 from bayesgran.errors import SceneError
 from bayesgran.scene import load_scene
 
+from scenes import DATA, TRIAXIAL, TRUTH, write_scene
+
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT / "data"
-
-SCENE = f"""
-[scene]
-kind = "triaxial"
-[data]
-path = "{DATA}/changhe_rockfill_triaxial.csv"
-isotropic = "{DATA}/changhe_rockfill_isotropic.csv"
-[triaxial]
-free = ["G0", "M", "H0"]
-fixed = {{ mu = 0.1, lam = 0.2, N = 2.05, e_cs_ref = 0.59, a = 1.0, b = 1055.0, m = 0.3, d0 = 1.5, n = 1.0 }}
-"""
-
-
-def _write(tmp_path, text):
-    path = tmp_path / "scene.toml"
-    path.write_text(text)
-    return path
-
 
 @pytest.mark.parametrize("name", ["rockfill_triaxial", "cambria_triaxial"])
 def test_shipped_triaxial_scenes_are_valid(name):
@@ -55,17 +38,17 @@ def test_shipped_triaxial_scenes_are_valid(name):
      "priors.m", "not free"),
 ])
 def test_triaxial_scene_errors_name_the_key(tmp_path, edit, key, fragment):
-    text = SCENE.replace(*edit)
-    assert text != SCENE
+    text = TRIAXIAL.replace(*edit)
+    assert text != TRIAXIAL
     with pytest.raises(SceneError, match=fragment) as err:
-        load_scene(_write(tmp_path, text))
+        load_scene(write_scene(tmp_path, text))
     assert err.value.key == key
 
 
 def test_isotropic_key_belongs_to_triaxial_scenes(tmp_path):
     text = f'[data]\npath = "{DATA}/bard1993_synthetic.csv"\nisotropic = "x.csv"\n'
     with pytest.raises(SceneError, match="triaxial scenes") as err:
-        load_scene(_write(tmp_path, text))
+        load_scene(write_scene(tmp_path, text))
     assert err.value.key == "data.isotropic"
 
 
@@ -77,9 +60,9 @@ def test_bad_triaxial_data_fails_before_sampling(tmp_path, capsys):
     row[2] = "-400"                                   # negative confining pressure
     lines[header + 3] = ",".join(row)
     bad.write_text("\n".join(lines) + "\n")
-    text = SCENE.replace(f"{DATA}/changhe_rockfill_triaxial.csv", str(bad))
+    text = TRIAXIAL.replace(f"{DATA}/changhe_rockfill_triaxial.csv", str(bad))
     out = tmp_path / "out"
-    assert main(["run", str(_write(tmp_path, text)), "--out", str(out)]) == 2
+    assert main(["run", str(write_scene(tmp_path, text)), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "bad.csv" in err and "p0_kPa" in err
     assert not out.exists()
@@ -88,19 +71,16 @@ def test_bad_triaxial_data_fails_before_sampling(tmp_path, capsys):
 @pytest.mark.slow
 def test_triaxial_scene_runs_end_to_end(tmp_path):
     """Three free parameters, short chains: the workflow, not the converged study."""
-    text = SCENE + """
-truth_path = "{truth}"
-truth_material = "changhe_rockfill"
-predictive_draws = 20
+    text = TRIAXIAL + TRUTH + """predictive_draws = 20
 [sampler]
 draws = 60
 tune = 60
 chains = 2
 cores = 2
 random_seed = 4
-""".format(truth=DATA / "triaxial_truth.csv")
+"""
     out = tmp_path / "out"
-    assert main(["run", str(_write(tmp_path, text)), "--out", str(out), "--quiet"]) == 0
+    assert main(["run", str(write_scene(tmp_path, text)), "--out", str(out), "--quiet"]) == 0
     from bayesgran._arviz import az
 
     idata = az.from_netcdf(out / "posterior.nc")
