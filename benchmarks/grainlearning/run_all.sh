@@ -17,14 +17,8 @@ shift || true
 if [ $# -eq 0 ]; then set -- main tutorial_linear tutorial_log samples500; fi
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$REPO"
-SRC="reports/bench/grainlearning/src-$(git rev-parse --short HEAD:bayesgran)"
-if [ ! -d "$SRC/bayesgran" ]; then
-    mkdir -p "$SRC"
-    git archive HEAD bayesgran | tar -x -C "$SRC"
-fi
+source benchmarks/grainlearning/snapshot.sh
 export PYTHONPATH="$REPO/$SRC"
-export XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 CORE="${CORE:-1}"
 taskset -c "$CORE" /work/venv/bin/python benchmarks/grainlearning/make_replicates.py --n "$N"
 DIRS=()

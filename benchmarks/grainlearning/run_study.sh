@@ -20,13 +20,7 @@ MAX_MINUTES="${2:-70}"
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 STUDY="${3:-$REPO/reports/recover_recover_rockfill_triaxial}"
 cd "$REPO"
-SRC="${SRC:-reports/bench/grainlearning/src-$(git rev-parse --short HEAD:bayesgran)}"
-if [ ! -d "$SRC/bayesgran" ]; then
-    mkdir -p "$SRC"
-    git archive HEAD bayesgran | tar -x -C "$SRC"
-fi
-export XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
+source benchmarks/grainlearning/snapshot.sh
 CORE="${CORE:-0}"
 DATA="reports/bench/grainlearning/study_data"
 OUT="reports/bench/grainlearning/study"
