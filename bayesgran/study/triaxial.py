@@ -11,7 +11,12 @@ isotropic void ratios.
 
 One approximation, as in ``data/make_triaxial.py``: the likelihood scales its noise
 by the largest |observed| value, which is not known before the noise is drawn, so the
-simulation scales by the largest |simulated| one (the ratio is 1 +- ~sigma).
+simulation scales by the largest |simulated| one. The two differ by a factor of about
+1 + sigma, not 1 +- sigma: the largest of several noisy points near a curve's peak lies
+above the peak. The calibrated relative sds are therefore slightly low: in the
+20-replicate rockfill study the posterior means of ``sigma_q`` and ``sigma_u`` were
+2.1 +- 1.1 % and 3.1 +- 1.0 % below the truths (``sigma_eps_v``, whose peak is one end
+point, +1.0 +- 1.7 %), and ``sigma_u``'s SBC p-value was 0.015.
 
 A truth whose simulation fails (step limit, p <= 0, drained limit point, ...) raises
 :class:`~bayesgran.errors.SimulationError`; the study records the replicate as
