@@ -15,8 +15,8 @@ simulation scales by the largest |simulated| one. The two differ by a factor of 
 1 + sigma, not 1 +- sigma: the largest of several noisy points near a curve's peak lies
 above the peak. The calibrated relative sds are therefore slightly low: in the
 20-replicate rockfill study the posterior means of ``sigma_q`` and ``sigma_u`` were
-2.1 +- 1.1 % and 3.1 +- 1.0 % below the truths (``sigma_eps_v``, whose peak is one end
-point, +1.0 +- 1.7 %), and ``sigma_u``'s SBC p-value was 0.015.
+2.1 +- 1.1 % and 3.1 +- 1.0 % below the truths (``sigma_eps_v``, largest at one end
+of most curves, +1.0 +- 1.7 %), and ``sigma_u``'s SBC p-value was 0.015.
 
 A truth whose simulation fails (step limit, p <= 0, drained limit point, ...) raises
 :class:`~bayesgran.errors.SimulationError`; the study records the replicate as
