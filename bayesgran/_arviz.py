@@ -1,4 +1,5 @@
-"""ArviZ, imported once without its refactor notice (ArviZ 0.x warns on import)."""
+"""ArviZ, imported once without its refactor notice (ArviZ 0.x warns on import), and
+the limits every report and study holds its convergence diagnostics to."""
 
 import warnings
 
@@ -6,4 +7,9 @@ with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="ArviZ is undergoing", category=FutureWarning)
     import arviz as az
 
-__all__ = ["az"]
+__all__ = ["az", "RHAT_MAX", "ESS_MIN"]
+
+RHAT_MAX = 1.01
+"""Largest acceptable rank-normalised split R-hat (Vehtari et al. 2021)."""
+ESS_MIN = 400
+"""Smallest acceptable bulk effective sample size (Vehtari et al. 2021)."""

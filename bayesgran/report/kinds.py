@@ -17,7 +17,7 @@ import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
-from .._arviz import az
+from .._arviz import ESS_MIN, RHAT_MAX, az
 from ..inference.store import atomic_write_bytes, atomic_write_text
 from .figures import _arviz_plotting
 from .provenance import provenance_section, status_banner
@@ -112,7 +112,7 @@ def build_kind_report(idata, out_dir, title: str | None = None) -> Path:
     figures = {"weibull": _weibull_figures, "breakage_matrix": _matrix_figures,
                "markov": _markov_figures, "triaxial": _triaxial_figures}[kind](idata, out_dir)
     summary = az.summary(idata, var_names=params, hdi_prob=0.9)
-    flagged = summary[(summary["r_hat"] > 1.01) | (summary["ess_bulk"] < 400)]
+    flagged = summary[(summary["r_hat"] > RHAT_MAX) | (summary["ess_bulk"] < ESS_MIN)]
     names = params[:6]
     trace_fig = Figure(figsize=(11, 2.3 * len(names)), layout="constrained")
     with _arviz_plotting():
@@ -123,7 +123,8 @@ def build_kind_report(idata, out_dir, title: str | None = None) -> Path:
     parts = [f"<h1>{html.escape(title or kind)}</h1>", status_banner(idata),
              f"<p>Scene kind: <b>{kind}</b>. Divergences: <b>{divergences}</b>"
              + (" (raise target_accept)" if divergences else "") + ". "
-             + (f"<b>{len(flagged)} quantities have r_hat &gt; 1.01 or ess_bulk &lt; 400.</b>"
+             + (f"<b>{len(flagged)} quantities have r_hat &gt; {RHAT_MAX} or ess_bulk &lt; "
+                f"{ESS_MIN}.</b>"
                 if len(flagged) else "r_hat and ess_bulk all OK.") + "</p>",
              "<h2>Parameters (90 % HDI)</h2>", summary.to_html(float_format="%.4g")]
     for heading, img in figures:

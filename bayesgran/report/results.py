@@ -13,7 +13,7 @@ from itertools import product
 
 import numpy as np
 
-from .._arviz import az
+from .._arviz import ESS_MIN, RHAT_MAX, az
 from ..psd.fit import ClassicalFit, fit_least_squares
 from ..psd.grading import PERCENTILES, indices_from_sizes, sieve_quantile
 from ..psd.models import PSDModel, get_model
@@ -23,10 +23,6 @@ __all__ = ["RHAT_MAX", "ESS_MIN", "NOISE", "GRADING", "SummaryRow", "Coverage",
            "grading_names", "observed_points", "classical_fit", "summary_rows",
            "sieve_grading", "divergences", "coverage", "comparison_table"]
 
-RHAT_MAX = 1.01
-"""Largest acceptable rank-normalised split R-hat (Vehtari et al. 2021)."""
-ESS_MIN = 400
-"""Smallest acceptable bulk effective sample size (Vehtari et al. 2021)."""
 NOISE = ("concentration", "sigma_passing")
 """Noise parameters of the likelihoods (Dirichlet-multinomial, normal)."""
 GRADING = (*PERCENTILES, "Cu", "Cc")

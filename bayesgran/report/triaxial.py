@@ -35,7 +35,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from .._arviz import az
+from .._arviz import RHAT_MAX, az
 from ..constitutive import model as cm
 from ._html import cell, num, table
 from .kinds import _png
@@ -567,7 +567,7 @@ def run_section(idata, prog: _Programme) -> str:
     ]
     body = [[cell(k, "name"), cell(v)] for k, v in rows]
     notes = [INTEGRATOR_NOTE]
-    if math.isfinite(f["r_hat_max"]) and f["r_hat_max"] > 1.01:
+    if math.isfinite(f["r_hat_max"]) and f["r_hat_max"] > RHAT_MAX:
         notes.insert(0, f"r_hat up to {f['r_hat_max']:.3g}: the chains disagree and the "
                      "intervals above are not to be trusted; run longer.")
     return table(["", "value"], body, "facts") + "".join(

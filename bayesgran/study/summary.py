@@ -30,7 +30,7 @@ import xarray as xr
 from scipy import stats
 
 from .. import __version__
-from ..report.results import ESS_MIN, RHAT_MAX
+from .._arviz import ESS_MIN, RHAT_MAX
 from .replicate import StudyConfig, prior_rng, read_replicate, replicate_path, study_scene
 from .sbc import binomial_interval, default_bins, rank_counts, uniformity_test
 
@@ -188,7 +188,7 @@ def convergence_flags(study: xr.Dataset) -> dict[str, float]:
 
     Returns the largest R-hat and smallest bulk ESS over the replicates that ran,
     and the numbers of them with R-hat > ``RHAT_MAX`` or bulk ESS < ``ESS_MIN``
-    (``bayesgran.report.results``). A stuck chain is written as status "ok"; this is
+    (``bayesgran._arviz``). A stuck chain is written as status "ok"; this is
     where it shows.
     """
     ok = study["failed"] == 0
