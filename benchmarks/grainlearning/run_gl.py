@@ -163,32 +163,28 @@ def calibrate(rep, forward, settings: dict, seed: int) -> dict:
         except Exception as exc:  # noqa: BLE001 - GrainLearning's own failure, recorded
             error = f"{type(exc).__name__}: {exc}"
     wall = time.perf_counter() - start
+    record = {
+        "method": "grainlearning", "status": "ok" if error is None else "failed",
+        "replicate": rep.name, "fingerprint": rep.fingerprint(),
+        "data": [str(p) for p in rep.paths], "seed": seed, "settings": settings,
+        "evaluations": counts["evaluations"], "failed_evaluations": counts["failures"],
+        "iterations": len(calib.inference.sigma_list),
+        "wall_seconds": wall, "model_seconds": counts["sim_seconds"],
+        "warnings": sorted({f"{w.category.__name__}: {str(w.message)[:80]}" for w in caught}),
+        "n_warnings": len(caught), "log_tail": log.getvalue().strip().splitlines()[-6:]}
     if error is not None:
-        return {"method": "grainlearning", "status": "failed", "error": error,
-                "replicate": rep.name, "fingerprint": rep.fingerprint(),
-                "data": [str(p) for p in rep.paths], "seed": seed, "settings": settings,
-                "evaluations": counts["evaluations"],
-                "failed_evaluations": counts["failures"],
-                "iterations": len(calib.inference.sigma_list), "wall_seconds": wall,
-                "log_tail": log.getvalue().strip().splitlines()[-6:]}
+        return {**record, "error": error}
     w = np.asarray(calib.inference.posterior, dtype=float)
     theta = to_theta(np.asarray(calib.system.param_data, dtype=float))
     names = list(rep.spec.free_in_order)
     sigmas = [float(np.ravel(v)[0]) for v in calib.inference.sigma_list]
     return {
-        "method": "grainlearning", "status": "ok", "replicate": rep.name,
-        "fingerprint": rep.fingerprint(),
-        "data": [str(p) for p in rep.paths], "seed": seed,
-        "settings": settings, "evaluations": counts["evaluations"],
-        "failed_evaluations": counts["failures"], "iterations": len(sigmas),
+        **record,
         "stopped_by": "sigma_tol" if sigmas[-1] < settings["sigma_tol"] else "num_iter",
         "sigma_per_iteration": sigmas, "relative_sd_final": math.sqrt(sigmas[-1]),
-        "wall_seconds": wall, "model_seconds": counts["sim_seconds"],
         "ess_final": float(1.0 / np.sum(w ** 2)), "ensemble_size": int(w.size),
         "parameters": ensemble_summary(theta, w, names, rep.truth),
         "most_probable": dict(zip(names, theta[int(np.argmax(w))].tolist())),
-        "warnings": sorted({f"{w.category.__name__}: {str(w.message)[:80]}" for w in caught}),
-        "n_warnings": len(caught), "log_tail": log.getvalue().strip().splitlines()[-6:],
     }
 
 
