@@ -32,9 +32,7 @@ line, column and offending value.  Nothing is converted or guessed silently.
 from __future__ import annotations
 
 import csv
-import math
 import os
-import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,8 +40,8 @@ from typing import NamedTuple, NoReturn
 
 import numpy as np
 
-from bayesgran._csv import (atomic_open, comment_block, finite_vector, format_value,
-                            meta_value, read_lines, records)
+from bayesgran._csv import atomic_open, finite_vector, format_value, meta_value
+from bayesgran._table import Row, Schema, Table, parse_number
 from bayesgran.errors import DataError
 
 __all__ = ["SieveCurve", "SieveData", "read_sieve_csv", "sieve_curve", "write_sieve_csv"]
@@ -57,7 +55,7 @@ _RESERVED = frozenset({"sample", "size", *_SIZE_SCALE, *_VALUE_COLUMNS})
 _UM_SERIES = frozenset({20, 25, 32, 38, 45, 53, 63, 75, 90, 106, 125, 150, 180, 212, 250, 300,
                         355, 425, 500, 600, 710, 850, 1000, 1180, 1400, 1700, 2000, 2360,
                         2800, 3350, 4000, 4750})
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+_SCHEMA = Schema({key: key for key in ("sample", *_SIZE_SCALE, *_VALUE_COLUMNS)}, others=True)
 _MASS_LIMIT_PCT = 0.3  # ASTM C136, percent of total_mass_g
 _PERCENT_SUM_LIMIT = 0.5  # percentage points
 _EPS = 1e-9
@@ -178,13 +176,12 @@ class _Context:
 
 
 class _Columns(NamedTuple):
-    """Column indices: number of columns, size, value, sample (or None), (index, name) meta."""
+    """Column keys: size, value, sample (or None), (key, lab name) of each metadata column."""
 
-    count: int
-    size: int
-    value: int
-    sample: int | None
-    meta: tuple[tuple[int, str], ...]
+    size: str
+    value: str
+    sample: str | None
+    meta: tuple[tuple[str, str], ...]
 
 
 @dataclass(frozen=True)
@@ -224,25 +221,16 @@ def read_sieve_csv(path: str | os.PathLike) -> SieveData:
     DataError
         If the file breaks any rule; the message names the line and column.
     """
-    path = os.fspath(path)
-    lines = read_lines(path)
-    header, start = comment_block(lines)
-    rows_iter = records(path, lines[start:], start)
-    first = next(rows_iter, None)
-    if first is None:
-        raise DataError("no header row: the file holds only comment lines", path=path)
-    header_line, names = first
-    ctx, columns = _parse_header(path, names, header_line)
-    rows = [_parse_row(ctx, columns, cells, line, index, Path(path).stem)
-            for index, (line, cells) in enumerate(rows_iter)]
-    if not rows:
-        ctx.fail("no data rows after the header", header_line)
+    table = Table(path, _SCHEMA)
+    ctx, columns = _parse_header(table)
+    rows = [_parse_row(ctx, columns, row, index, Path(table.path).stem)
+            for index, row in enumerate(table.rows)]
     groups: dict[str, list[_Row]] = {}
     for row in rows:
         groups.setdefault(row.sample, []).append(row)
     curves = tuple(_build_curve(ctx, name, group, _sample_metadata(ctx, group))
                    for name, group in groups.items())
-    return SieveData(path, curves, header)
+    return SieveData(table.path, curves, table.header)
 
 
 def sieve_curve(size_mm, passing, sample: str = "curve",
@@ -328,17 +316,12 @@ def write_sieve_csv(data: SieveData | Sequence[SieveCurve], path: str | os.PathL
                 writer.writerow([curve.sample, repr(float(size)), f"{100 * passing:.15g}", *meta])
 
 
-def _parse_header(path: str, names: list[str], line: int) -> tuple[_Context, _Columns]:
-    keys = [name.lower() for name in names]
-    for index, key in enumerate(keys):
-        if not key:
-            raise DataError(f"column {index + 1} has no name; name it or remove it", path, line)
-        if keys.index(key) != index:
-            raise DataError(f"column {names[index]!r} appears twice", path, line)
+def _parse_header(table: Table) -> tuple[_Context, _Columns]:
+    path, line, keys = table.path, table.header_line, list(table.index)
     if "size" in keys:
         raise DataError("the size column must name its unit: call it size_mm (millimetres) or "
                         "size_um (micrometres)", path, line, "size")
-    found = ", ".join(names)
+    found = ", ".join(table.names)
     sizes = [key for key in keys if key in _SIZE_SCALE]
     if len(sizes) != 1:
         raise DataError(f"expected exactly one size column, size_mm or size_um "
@@ -347,16 +330,13 @@ def _parse_header(path: str, names: list[str], line: int) -> tuple[_Context, _Co
     if len(values) != 1:
         raise DataError(f"expected exactly one value column, one of "
                         f"{', '.join(_VALUE_COLUMNS)} (columns found: {found})", path, line)
-    columns = _Columns(len(keys), keys.index(sizes[0]), keys.index(values[0]),
-                       keys.index("sample") if "sample" in keys else None,
-                       tuple((i, names[i]) for i, key in enumerate(keys) if key not in _RESERVED))
+    columns = _Columns(sizes[0], values[0], "sample" if "sample" in keys else None,
+                       tuple((key, table.label(key)) for key in keys if key not in _RESERVED))
     return _Context(path, sizes[0], values[0]), columns
 
 
-def _parse_row(ctx: _Context, columns: _Columns, cells: list[str], line: int, index: int,
-               sample: str) -> _Row:
-    if len(cells) != columns.count:
-        ctx.fail(f"row has {len(cells)} fields but the header has {columns.count} columns", line)
+def _parse_row(ctx: _Context, columns: _Columns, row: Row, index: int, sample: str) -> _Row:
+    line, cells = row
     size_text, value_text = cells[columns.size], cells[columns.value]
     size = 0.0 if size_text.lower() == "pan" else (
         _number(ctx, size_text, line, ctx.size_column) * _SIZE_SCALE[ctx.size_column])
@@ -365,18 +345,19 @@ def _parse_row(ctx: _Context, columns: _Columns, cells: list[str], line: int, in
         sample = cells[columns.sample]
         if not sample:
             ctx.fail("missing sample name", line, "sample")
-    row = _Row(line, index, size_text, size, value_text, value, sample,
-               {name: cells[i] for i, name in columns.meta})
-    _check_row(ctx, row)
-    return row
+    parsed = _Row(line, index, size_text, size, value_text, value, sample,
+                  {name: cells[key] for key, name in columns.meta})
+    _check_row(ctx, parsed)
+    return parsed
 
 
 def _number(ctx: _Context, text: str, line: int, column: str) -> float:
     if not text:
         ctx.fail("missing value (empty cell)", line, column)
-    if not _NUMBER.fullmatch(text) or not math.isfinite(float(text)):
+    value = parse_number(text)
+    if value is None:
         ctx.fail(f"{text!r} is not a number", line, column)
-    return float(text)
+    return value
 
 
 def _as_vector(ctx: _Context, values, column: str) -> np.ndarray:

@@ -32,17 +32,15 @@ At least 3 particles must have broken. Every broken rule raises
 from __future__ import annotations
 
 import csv
-import math
 import os
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NoReturn
 
 import numpy as np
 
-from ._csv import (atomic_open, comment_block, finite_vector, format_value, meta_value,
-                   read_lines, records)
+from ._csv import atomic_open, finite_vector, format_value, meta_value
+from ._table import Schema, Table, parse_number
 from .errors import DataError
 from .strength.weibull import jaeger_stress
 
@@ -54,8 +52,11 @@ MIN_BROKEN = 3
 
 _REQUIRED = ("size_mm", "force_n", "broken")
 _RESERVED = frozenset({*_REQUIRED, "sample", "coordination"})
+_SCHEMA = Schema({"size_mm": "size_mm", "force_n": "force_N", "broken": "broken",
+                  "sample": "sample", "coordination": "coordination"},
+                 stems=(("size", ("size_mm",), "millimetres"),
+                        ("force", ("force_N",), "newtons")), others=True)
 _TRUE, _FALSE = frozenset({"true", "yes", "1"}), frozenset({"false", "no", "0"})
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 _CANONICAL = {"size_mm": "size_mm", "force_n": "force_N", "broken": "broken"}
 
 
@@ -138,17 +139,6 @@ class CrushingTests:
         return str(self.metadata.get("material", "crushing tests"))
 
 
-@dataclass(frozen=True)
-class _Columns:
-    count: int
-    size: int
-    force: int
-    broken: int
-    sample: int | None
-    coordination: int | None
-    meta: tuple[tuple[int, str], ...]
-
-
 class _Where:
     """Failure reporting for a file (line numbers) or for arrays (entry numbers)."""
 
@@ -177,40 +167,33 @@ def read_crushing_csv(path: str | os.PathLike) -> CrushingTests:
     DataError
         If the file breaks a rule; the message names the line, column and rule.
     """
-    path = os.fspath(path)
-    where = _Where(path)
-    lines = read_lines(path)
-    header, start = comment_block(lines)
-    rows_iter = records(path, lines[start:], start)
-    first = next(rows_iter, None)
-    if first is None:
-        where.fail("no header row: the file holds only comment lines")
-    header_line, names = first
-    columns = _parse_header(where, names, header_line)
+    table = Table(path, _SCHEMA)
+    where = _Where(table.path)
+    missing = [_CANONICAL[key] for key in _REQUIRED if not table.has(key)]
+    if missing:
+        where.fail(f"missing required column(s) {', '.join(missing)} (columns found: "
+                   f"{', '.join(table.names)})", table.header_line)
+    meta = table.others()
     sizes, forces, flags, contacts, labels, meta_rows = [], [], [], [], [], []
-    for line, cells in rows_iter:
-        if len(cells) != columns.count:
-            where.fail(f"row has {len(cells)} fields but the header has {columns.count} "
-                       "columns", line)
-        sizes.append(_positive(where, cells[columns.size], line, "size_mm", "particle size",
+    for line, cells in table.rows:
+        sizes.append(_positive(where, cells["size_mm"], line, "size_mm", "particle size",
                                "mm"))
-        forces.append(_positive(where, cells[columns.force], line, "force_N", "force", "N"))
-        flags.append(_flag(where, cells[columns.broken], line))
-        if columns.coordination is not None:
-            contacts.append(_contacts(where, cells[columns.coordination], line))
-        if columns.sample is not None:
-            label = cells[columns.sample]
+        forces.append(_positive(where, cells["force_n"], line, "force_N", "force", "N"))
+        flags.append(_flag(where, cells["broken"], line))
+        if table.has("coordination"):
+            contacts.append(_contacts(where, cells["coordination"], line))
+        if table.has("sample"):
+            label = cells["sample"]
             if not label:
                 where.fail("missing sample label (empty cell)", line, "sample")
             labels.append(label)
-        meta_rows.append((line, {name: cells[i] for i, name in columns.meta}))
-    if not sizes:
-        where.fail("no data rows after the header", header_line)
+        meta_rows.append((line, {table.label(key): cells[key] for key in meta}))
     broken = np.array(flags, bool)
-    _check_broken_count(where, broken, header_line)
+    _check_broken_count(where, broken, table.header_line)
     return CrushingTests(np.array(sizes), np.array(forces), broken,
-                         np.array(contacts) if columns.coordination is not None else None,
-                         tuple(labels), _file_metadata(where, meta_rows), path, header)
+                         np.array(contacts) if table.has("coordination") else None,
+                         tuple(labels), _file_metadata(where, meta_rows), table.path,
+                         table.header)
 
 
 def crushing_tests(size_mm, force_N, broken, coordination=None, sample: Sequence[str] = (),
@@ -323,37 +306,13 @@ def write_crushing_csv(tests: CrushingTests, path: str | os.PathLike,
             writer.writerow(row + meta)
 
 
-def _parse_header(where: _Where, names: list[str], line: int) -> _Columns:
-    keys = [name.lower() for name in names]
-    for index, key in enumerate(keys):
-        if not key:
-            where.fail(f"column {index + 1} has no name; name it or remove it", line)
-        if keys.index(key) != index:
-            where.fail(f"column {names[index]!r} appears twice", line, names[index])
-    for index, key in enumerate(keys):
-        for stem, wanted, unit in (("size", "size_mm", "millimetres"),
-                                   ("force", "force_N", "newtons")):
-            if key.startswith(stem) and key != wanted.lower():
-                where.fail(f"column {names[index]!r}: this reader takes {wanted} "
-                           f"({unit}); convert the values and rename the column", line,
-                           names[index])
-    missing = [_CANONICAL[key] for key in _REQUIRED if key not in keys]
-    if missing:
-        where.fail(f"missing required column(s) {', '.join(missing)} (columns found: "
-                   f"{', '.join(names)})", line)
-    optional = {key: keys.index(key) if key in keys else None
-                for key in ("sample", "coordination")}
-    return _Columns(len(keys), keys.index("size_mm"), keys.index("force_n"),
-                    keys.index("broken"), optional["sample"], optional["coordination"],
-                    tuple((i, names[i]) for i, key in enumerate(keys) if key not in _RESERVED))
-
-
 def _number(where: _Where, text: str, line: int, column: str, label: str) -> float:
     if not text:
         where.fail(f"missing {label} (empty cell)", line, column)
-    if not _NUMBER.fullmatch(text) or not math.isfinite(float(text)):
+    value = parse_number(text)
+    if value is None:
         where.fail(f"{label} {text!r} is not a number", line, column)
-    return float(text)
+    return value
 
 
 def _positive(where: _Where, text: str, line: int, column: str, label: str,

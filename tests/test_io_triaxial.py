@@ -64,6 +64,7 @@ def test_two_tests_round_trip_values():
     assert d.metadata["e_init"] == 0.65 and u.metadata["e_init"] == 0.7
     assert d.metadata["header"] == ("Synthetic triaxial tests (hand-built, NOT measured data)",)
     assert d.path == str(DATA / "two_tests.csv") and len(d) == 4
+    assert d.cleaning == () and u.cleaning == ()
     with pytest.raises(ValueError):
         d.q_kPa[0] = 1.0  # read-only
     with pytest.raises(AttributeError):
@@ -238,7 +239,13 @@ def test_non_numeric_cell(tmp_path):
 
 def test_empty_cell(tmp_path):
     refuse(tmp_path, table(GOOD[0], "drained,100,0.01,,0.001", GOOD[2]), "empty cell",
-           line=3, column="q_kPa")
+           "skip_blank_rows", line=3, column="q_kPa")
+
+
+def test_empty_per_test_cell_names_no_cleaning_option(tmp_path):
+    err = refuse(tmp_path, table(GOOD[0].replace(",100,", ",,"), GOOD[1], GOOD[2]),
+                 "missing confining pressure (empty cell)", line=2, column="p0_kPa")
+    assert "skip_blank_rows" not in str(err)
 
 
 def test_drainage_value(tmp_path):

@@ -1,0 +1,621 @@
+"""Reader plumbing shared by the lab-file readers: column mapping, metadata lines,
+constants, an opt-in cleaning policy and the collection of every problem of a file.
+
+A reader describes its layout with a :class:`Schema` (the canonical columns it takes)
+and reads the file into a :class:`Table`; the lab's own layout is described by the
+reader keywords, which mirror a scene's TOML table (one per data block)::
+
+    [data.format.triaxial]
+    header_line = 2    # 1-based line of the column header; the lines above are metadata
+    columns = { "epax=dh/h0 [%]" = "axial_strain_pct", "q [kPa]" = "q_kPa",
+                "operator" = "ignore" }
+    metadata = { "initial void ratio (at the start of the shear)" = "e_shear" }
+    constants = { drainage = "drained" }
+    cleaning = { merge_repeated = true, backward_tolerance = 0.002 }
+
+* ``header_line``: the lines before it (after any ``#`` comment lines) are metadata
+  lines ``label,value`` (trailing empty cells allowed, as Excel leaves them). Without
+  it, leading lines whose label is a key of ``metadata`` are metadata lines and the
+  next line is the header.
+* ``columns``: lab column name (matched case- and whitespace-insensitively) ->
+  canonical column name, or ``"ignore"``. A lab column that is neither mapped nor a
+  canonical name is refused, all such columns listed. Columns with an empty header
+  whose cells are all empty are dropped silently.
+* ``metadata``: label of a metadata line -> canonical per-test field (``e_shear``,
+  ``e0``, ...). Metadata lines whose label is not mapped are kept in the datasets'
+  ``metadata`` under the lab's label.
+* ``constants``: canonical per-test field -> value the file does not carry
+  (``drainage = "drained"``, ``test = "CID_REC_1"``).
+* ``cleaning``: the fields of :class:`CleaningPolicy`, every rule off by default.
+
+Every problem of a file is collected and raised as one :class:`DataProblems` (a
+:class:`bayesgran.errors.DataError`) listing them by line and column, in the file's own
+units; a rule that a cleaning option would relax names the option.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields
+from typing import NamedTuple
+
+import numpy as np
+
+from ._csv import comment_block, meta_value, read_lines, records
+from .errors import DataError, SceneError
+
+__all__ = ["CleaningPolicy", "CleaningRecord", "DataProblems", "MAX_LISTED", "Problem",
+           "Row", "Schema", "Table", "cleaning_policy", "format_options", "freeze",
+           "line_span", "parse_number", "unit_of"]
+
+MAX_LISTED = 20
+"""Most problems a message lists; the rest are counted."""
+
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+IGNORE = "ignore"
+
+
+@dataclass(frozen=True)
+class CleaningPolicy:
+    """Opt-in rules for the imperfections of real lab files; every rule is off by default.
+
+    Parameters
+    ----------
+    merge_repeated : bool
+        Consecutive rows with the same independent variable (axial strain of a triaxial
+        test, vertical stress of an oedometer loading branch) are merged into one row
+        holding the MEAN of the other channels. A stuck strain reading while q and eps_v
+        go on being logged gives several readings of one nominal state: the mean uses
+        them all and does not favour the last, which keeping one row would do.
+    backward_tolerance : float
+        A row whose independent variable lies below the running maximum of the rows
+        kept so far by at most this amount (in the column's own unit: percent for a
+        ``_pct`` column, kPa for stresses) is dropped (transducer noise). Larger
+        backward steps stay errors. 0 (default): none is dropped.
+    skip_blank_rows : bool
+        A gap row, i.e. a row with an empty cell in one of the channels its test
+        needs (independent variable or a measured channel; e.g. ``eps_v`` of a drained
+        test, not its empty ``u_kPa``), is dropped. Cells that hold text that is not a
+        number stay errors. Wholly empty lines are always skipped.
+    split_unloading : bool
+        Oedometer tests: the rows after the (last) maximum vertical stress form the
+        unloading branch, kept separately and not an error.
+    """
+
+    merge_repeated: bool = False
+    backward_tolerance: float = 0.0
+    skip_blank_rows: bool = False
+    split_unloading: bool = False
+
+
+@dataclass(frozen=True)
+class CleaningRecord:
+    """One row (or run of rows) that a cleaning rule dropped, merged or split off.
+
+    Parameters
+    ----------
+    path : str
+        The file.
+    line : int
+        1-based line of the first row concerned.
+    rule : str
+        The :class:`CleaningPolicy` field that applied.
+    action : str
+        ``"dropped"``, ``"merged"`` or ``"split"``.
+    detail : str
+        What and where, in the file's own units.
+    """
+
+    path: str
+    line: int
+    rule: str
+    action: str
+    detail: str
+
+
+class Problem(NamedTuple):
+    """One broken rule: 1-based line (None: not on a line), column (lab name), rule."""
+
+    line: int | None
+    column: str | None
+    rule: str
+
+
+class DataProblems(DataError):
+    """Every problem of one file. ``line``/``column``/``rule`` are the first problem's
+    (by line); ``problems`` holds them all. The message is the first problem's, as a
+    DataError states it, then the others, one a line, :data:`MAX_LISTED` in all at
+    most and the rest counted."""
+
+    def __init__(self, path: str, problems: list[Problem]):
+        problems = sorted(problems, key=lambda p: p.line or 0)
+        first = problems[0]
+        super().__init__(first.rule, path, first.line, first.column)
+        self.problems = tuple(problems)
+        if len(problems) > 1:
+            more = len(problems) - 1
+            listed = [f"  {_where(p)}{p.rule}" for p in problems[1:MAX_LISTED]]
+            if len(problems) > MAX_LISTED:
+                listed.append(f"  ... and {len(problems) - MAX_LISTED} more not listed")
+            head = f"{self.args[0]}\n{more} more problem{'s' if more > 1 else ''} in this file:"
+            self.args = ("\n".join([head, *listed]),)
+
+
+def _where(problem: Problem) -> str:
+    where = [f"line {problem.line}"] if problem.line is not None else []
+    if problem.column is not None:
+        where.append(f"column '{problem.column}'")
+    return f"{', '.join(where)}: " if where else ""
+
+
+@dataclass(frozen=True)
+class Schema:
+    """What a reader accepts.
+
+    Parameters
+    ----------
+    columns : mapping
+        Lower-case key -> canonical column name.
+    fields : frozenset of str
+        Keys that a metadata line or a constant may give (per-test values).
+    stems : tuple
+        ``(stem, spellings, unit words)``: a column named ``stem`` or ``stem_<unit>``
+        is that quantity, and only the spellings carry an accepted unit.
+    hint : callable, optional
+        Key of an unknown column -> text appended to its refusal.
+    others : bool
+        Other columns are kept (the reader reads them as metadata) instead of refused.
+    """
+
+    columns: Mapping[str, str]
+    fields: frozenset = frozenset()
+    stems: tuple = ()
+    hint: Callable[[str], str] = field(default=lambda key: "")
+    others: bool = False
+
+
+class _Fixed(NamedTuple):
+    text: str
+    line: int | None  # the metadata line; None for a constant
+    label: str
+
+
+class Row(NamedTuple):
+    """A data row: editor line and cell text by key (fixed values included)."""
+
+    line: int
+    cells: dict
+
+
+def freeze(obj, *names: str) -> None:
+    """Store the named attributes of a frozen dataclass as read-only float64 arrays
+    (None stays None)."""
+    for name in names:
+        value = getattr(obj, name)
+        if value is not None:
+            array = np.array(value, dtype=np.float64)
+            array.setflags(write=False)
+            object.__setattr__(obj, name, array)
+
+
+def parse_number(text: str) -> float | None:
+    """The finite number a cell holds, or None."""
+    if not _NUMBER.fullmatch(text) or not math.isfinite(float(text)):
+        return None
+    return float(text)
+
+
+def unit_of(key: str) -> str:
+    """Unit a canonical key carries, for messages (``%``, ``kPa``, or empty)."""
+    return {"_pct": " %", "_kpa": " kPa"}.get(key[-4:], "")
+
+
+def line_span(lines: list[int]) -> str:
+    """``"lines 198-201"`` for consecutive lines, else ``"lines 4, 6"``."""
+    if lines[-1] - lines[0] == len(lines) - 1:
+        return f"lines {lines[0]}-{lines[-1]}"
+    return f"lines {', '.join(map(str, lines))}"
+
+
+def _norm(name: str) -> str:
+    return " ".join(name.split()).lower()
+
+
+class Table:
+    """A lab file read against a schema: comment lines, metadata, header, data rows.
+
+    Header problems are raised at once (all of them); row problems are collected with
+    :meth:`add` and raised by :meth:`check`.
+    """
+
+    def __init__(self, path, schema: Schema, *, header_line: int | None = None,
+                 columns: Mapping[str, str] | None = None,
+                 metadata: Mapping[str, str] | None = None,
+                 constants: Mapping[str, str | float] | None = None,
+                 cleaning: CleaningPolicy | Mapping | None = None):
+        self.path, self.schema = os.fspath(path), schema
+        self.policy = (cleaning if isinstance(cleaning, CleaningPolicy)
+                       else cleaning_policy(cleaning or {}))
+        self.problems: list[Problem] = []
+        self.cleaning: list[CleaningRecord] = []
+        self.info: dict = {}  # unmapped metadata lines, by the lab's label
+        self.fixed: dict[str, _Fixed] = {}
+        lines = read_lines(self.path)
+        self.header, start = comment_block(lines)
+        found = list(records(self.path, lines[start:], start))
+        head = self._metadata_lines(found, header_line, metadata or {})
+        if head is None:
+            self.check()
+            self.add("no header row: the file holds only comment lines")
+            self.check()
+        self.header_line, names = found[head]
+        data = found[head + 1:]
+        self._constants(constants or {})
+        self.names, self.keys = self._resolve(names, data, columns or {})
+        self.check()
+        self.index = {key: i for i, key in enumerate(self.keys) if key}
+        self.rows = []
+        for line, cells in data:
+            if len(cells) != len(names):
+                self.add(f"row has {len(cells)} fields but the header has {len(names)} "
+                         "columns", line)
+                continue
+            row = {key: cells[i] for i, key in enumerate(self.keys) if key}
+            self.rows.append(Row(line, row | {k: f.text for k, f in self.fixed.items()}))
+        if not data:
+            self.add("no data rows after the header", self.header_line)
+        self.check()
+
+    # ------------------------------------------------------------ problems and records
+    def add(self, rule: str, line: int | None = None, column: str | None = None) -> None:
+        """Collect a problem (raised by :meth:`check`)."""
+        self.problems.append(Problem(line, column, rule))
+
+    def check(self) -> None:
+        """Raise every problem collected so far, as one DataProblems."""
+        if self.problems:
+            raise DataProblems(self.path, self.problems)
+
+    def record(self, line: int, rule: str, action: str, detail: str) -> None:
+        self.cleaning.append(CleaningRecord(self.path, line, rule, action, detail))
+
+    # ------------------------------------------------------------ layout
+    def _metadata_lines(self, found, header_line, metadata) -> int | None:
+        """Read the metadata lines; return the index of the header record in `found`."""
+        wanted = {_norm(label): target for label, target in metadata.items()}
+        if header_line is not None:
+            head = next((i for i, (line, _) in enumerate(found) if line >= header_line), None)
+            if head is None:
+                self.add(f"header_line {header_line} is past the end of the file")
+                return None
+            if found[head][0] != header_line:
+                self.add(f"header_line {header_line} is blank or a comment line",
+                         header_line)
+                return None
+        else:
+            head = 0
+            while (head < len(found) and _norm(found[head][1][0]) in wanted
+                   and len(found) > head + 1):
+                head += 1
+        if head is None or head >= len(found):
+            return None
+        seen = set()
+        for line, cells in found[:head]:
+            label, value = cells[0], cells[1] if len(cells) > 1 else ""
+            if len(cells) < 2 or any(cells[2:]):
+                self.add("a metadata line must read label,value (further cells empty); "
+                         f"found {sum(1 for c in cells if c)} non-empty cells", line)
+                continue
+            seen.add(_norm(label))
+            target = wanted.get(_norm(label))
+            if target is None:
+                self.info[label] = meta_value(value)
+            elif target.lower() not in self.schema.fields:
+                self.add(f"metadata maps {label!r} to {target!r}, which is not a per-test "
+                         f"field of this reader; fields: {self._field_list()}", line, label)
+            else:
+                self.fixed[target.lower()] = _Fixed(value, line, label)
+        labels = [label for label in metadata if _norm(label) not in seen]
+        if labels:
+            shown = ", ".join(repr(cells[0]) for _, cells in found[:head]) or "none"
+            self.add(f"metadata maps {', '.join(map(repr, labels))}, which label no line "
+                     f"before the header (labels found: {shown})")
+        return head
+
+    def _constants(self, constants) -> None:
+        for name, value in constants.items():
+            key = name.lower()
+            if key not in self.schema.fields:
+                self.add(f"constants give {name!r}, which is not a per-test field of this "
+                         f"reader; fields: {self._field_list()}", column=name)
+            elif key in self.fixed:
+                self.add(f"{name} is given both by a metadata line (line "
+                         f"{self.fixed[key].line}) and by constants; keep one", column=name)
+            else:
+                text = value if isinstance(value, str) else repr(value)
+                self.fixed[key] = _Fixed(text, None, f"constants.{name}")
+
+    def _field_list(self) -> str:
+        return ", ".join(sorted(self.schema.columns[k] for k in self.schema.fields))
+
+    def _resolve(self, names, data, columns) -> tuple[list[str], list[str | None]]:
+        """Lab names and canonical keys per column (None: ignored or dropped)."""
+        line, accepted = self.header_line, self.schema.columns
+        mapping = {_norm(lab): target for lab, target in columns.items()}
+        keys: list[str | None] = []
+        for i, name in enumerate(names):
+            target = mapping.get(_norm(name))
+            if not name and target is None:
+                if not data or any(len(cells) > i and cells[i] for _, cells in data):
+                    self.add(f"column {i + 1} has no name; name it or remove it", line)
+                keys.append(None)
+            elif target is None:
+                keys.append(name.lower())
+            elif target.lower() == IGNORE:
+                keys.append(None)
+            elif target.lower() not in accepted:
+                self.add(f"columns maps {name!r} to {target!r}, which is not a column of "
+                         f"this reader; accepted: {', '.join(accepted.values())} or "
+                         f"{IGNORE!r}", line, name)
+                keys.append(None)
+            else:
+                keys.append(target.lower())
+        missing = [lab for lab in columns if _norm(lab) not in {_norm(n) for n in names}]
+        if missing:
+            self.add(f"columns maps {', '.join(map(repr, missing))}, which name no column "
+                     f"of this file (columns found: {', '.join(names)})", line)
+        self._check_keys(names, keys)
+        return list(names), keys
+
+    def _check_keys(self, names, keys) -> None:
+        line, accepted = self.header_line, self.schema.columns
+        flagged = set()
+        for i, key in enumerate(keys):
+            if key is not None and keys.index(key) != i:
+                first = names[keys.index(key)]
+                what = (f"column {names[i]!r} appears twice" if _norm(first) == _norm(names[i])
+                        else
+                        f"columns {first!r} and {names[i]!r} both give {accepted[key]}")
+                self.add(what, line, names[i])
+                flagged.add(i)
+            if key in self.fixed:
+                self.add(f"{accepted[key]} is given by column {names[i]!r} and by "
+                         f"{self.fixed[key].label!r}; keep one", line, names[i])
+        for stem, spellings, unit in self.schema.stems:
+            wanted = [s for s in spellings if s.lower() in accepted]
+            if not wanted:
+                continue
+            present = [i for i, key in enumerate(keys) if key and self._stem(key) == stem]
+            if len(present) > 1:
+                self.add(f"mixed units: columns {' and '.join(names[i] for i in present)} "
+                         "give the same quantity twice; keep one", line, names[present[1]])
+                flagged.update(present)
+            for i in present:
+                if i not in flagged and keys[i] not in {s.lower() for s in wanted}:
+                    self.add(f"column {names[i]!r}: unit missing or not accepted; this "
+                             f"reader takes {' or '.join(wanted)} ({unit}); convert the "
+                             "values and rename the column", line, names[i])
+                    flagged.add(i)
+        for i, key in enumerate(keys):
+            if (key is not None and key not in accepted and i not in flagged
+                    and not self.schema.others):
+                self.add(f"unknown column {names[i]!r}; accepted columns: "
+                         f"{', '.join(accepted.values())}; map the lab's name with columns "
+                         f"(or to {IGNORE!r}){self.schema.hint(key)}", line, names[i])
+
+    def _stem(self, key: str) -> str | None:
+        """The longest stem `key` spells (``stem`` or ``stem_<unit>``), if any."""
+        matches = [stem for stem, _, _ in self.schema.stems
+                   if key == stem or key.startswith(stem + "_")]
+        return max(matches, key=len) if matches else None
+
+    # ------------------------------------------------------------ cells
+    def others(self) -> list[str]:
+        """Keys of the columns outside the schema (kept when ``Schema.others``)."""
+        return [key for key in self.index if key not in self.schema.columns]
+
+    def has(self, key: str) -> bool:
+        return key in self.index or key in self.fixed
+
+    def label(self, key: str) -> str:
+        """The column's name as the file (or the format) spells it."""
+        if key in self.fixed:
+            return self.fixed[key].label
+        return self.names[self.index[key]] if key in self.index else self.schema.columns[key]
+
+    def line_of(self, key: str, line: int) -> int | None:
+        """Where the value of `key` for the row at `line` is written."""
+        return self.fixed[key].line if key in self.fixed else line
+
+    def fail_at(self, rule: str, key: str, line: int) -> None:
+        """Collect a problem with the cell of `key` of the row at `line`."""
+        self.add(rule, self.line_of(key, line), self.label(key))
+
+    def require(self, *alternatives: str) -> str | None:
+        """The first present alternative; a problem naming the header otherwise."""
+        for key in alternatives:
+            if self.has(key):
+                return key
+        columns = self.schema.columns
+        self.add(f"missing required column {' or '.join(columns[k] for k in alternatives)} "
+                 f"(columns found: {', '.join(self.names)})", self.header_line,
+                 columns[alternatives[0]])
+        return None
+
+    def number(self, row: Row, key: str, label: str, channel: bool = False) -> float:
+        """The number in the cell (file units); NaN and a problem if there is none.
+        An empty cell of a `channel` (a measurement that ``skip_blank_rows`` checks)
+        names that option."""
+        text = row.cells[key]
+        value = parse_number(text)
+        if not text:
+            hint = ("; set cleaning skip_blank_rows = true to drop rows with an empty "
+                    "measurement" if channel else "")
+            self.fail_at(f"missing {label} (empty cell){hint}", key, row.line)
+        elif value is None:
+            self.fail_at(f"{label} {text!r} is not a number", key, row.line)
+        return math.nan if value is None else value
+
+    def groups(self, stem: str) -> list[tuple[str, list[Row]]]:
+        """Rows by test, in file order (one test named `stem` without a test column)."""
+        if not self.has("test"):
+            return [(stem, self.rows)]
+        groups: dict[str, list[Row]] = {}
+        previous = None
+        for row in self.rows:
+            label = row.cells["test"]
+            if not label:
+                self.fail_at("missing test label (empty cell)", "test", row.line)
+                continue
+            if label != previous and label in groups:
+                self.fail_at(f"rows of test {label!r} must be contiguous (it already "
+                             f"appeared at line {groups[label][0].line})", "test", row.line)
+            groups.setdefault(label, []).append(row)
+            previous = label
+        return list(groups.items())
+
+    def constant(self, rows: list[Row], key: str, label: str) -> tuple[str, int | None]:
+        """The text of `key`, which must be the same on every row of one test, and its
+        line."""
+        text = rows[0].cells[key]
+        for row in rows[1:]:
+            other = row.cells[key]
+            if meta_value(other) != meta_value(text):
+                self.fail_at(f"{label} must be constant within a test: {other!r} here but "
+                             f"{text!r} at line {rows[0].line}", key, row.line)
+                break
+        return text, self.line_of(key, rows[0].line)
+
+    # ------------------------------------------------------------ cleaning
+    def drop_gaps(self, rows: list[Row], keys: list[str]) -> list[Row]:
+        """Without ``skip_blank_rows`` all rows; with it, the rows whose cells of
+        `keys` are all filled (each dropped row recorded)."""
+        if not self.policy.skip_blank_rows:
+            return rows
+        kept = []
+        for row in rows:
+            empty = [self.label(k) for k in keys if not row.cells[k]]
+            if empty:
+                self.record(row.line, "skip_blank_rows", "dropped",
+                            f"empty cell in {', '.join(map(repr, empty))}: row dropped")
+            else:
+                kept.append(row)
+        return kept
+
+    def increasing(self, lines: list[int], values: list[float], key: str,
+                   label: str) -> list[list[int]]:
+        """Indices of the rows kept, grouped into runs of one value (one group = one
+        row after merging), for an independent variable that must increase strictly.
+
+        `values` are in the file's units. Backward steps within ``backward_tolerance``
+        of the running maximum are dropped, repeated values merged with
+        ``merge_repeated`` (each recorded); otherwise each is a problem naming the
+        option.
+        """
+        unit, column = unit_of(key), self.label(key)
+        in_unit = f"in{unit}" if unit else "a fraction, as the column"
+        groups: list[list[int]] = []
+        for i, x in enumerate(values):
+            top = values[groups[-1][0]] if groups else -math.inf
+            if x == top:
+                groups[-1].append(i)
+            elif x > top:
+                groups.append([i])
+            elif top - x <= self.policy.backward_tolerance:
+                self.record(lines[i], "backward_tolerance", "dropped",
+                            f"{label} {x:g}{unit} after {top:g}{unit} (a backward step of "
+                            f"{top - x:.6g}{unit}, within the tolerance "
+                            f"{self.policy.backward_tolerance:g}{unit}): row dropped")
+            else:
+                self.add(f"{label} must increase strictly within a test ({x:g}{unit} after "
+                         f"{top:g}{unit}, a backward step of {top - x:.6g}{unit}); set "
+                         f"cleaning backward_tolerance >= {top - x:.6g} ({in_unit}) to "
+                         "drop backward steps this small", lines[i], column)
+        for group in groups:
+            if len(group) > 1:
+                self._repeated(lines, values, group, unit, label, column)
+        return groups if self.policy.merge_repeated else [g[:1] for g in groups]
+
+    def _repeated(self, lines, values, group, unit, label, column) -> None:
+        at = [lines[i] for i in group]
+        span = line_span(at)
+        what = f"{label} {values[group[0]]:g}{unit} on {len(group)} consecutive rows ({span})"
+        if self.policy.merge_repeated:
+            self.record(at[0], "merge_repeated", "merged",
+                        f"{what}: merged into one row, the mean of the other channels")
+        else:
+            self.add(f"{label} must increase strictly within a test: {what}; set cleaning "
+                     "merge_repeated = true to merge repeated readings", at[1], column)
+
+
+# ---------------------------------------------------------------- scene tables
+_POLICY_TYPES = {f.name: f.type for f in fields(CleaningPolicy)}
+
+
+def cleaning_policy(mapping: Mapping, source: str | None = None) -> CleaningPolicy:
+    """A :class:`CleaningPolicy` from a TOML ``cleaning`` table.
+
+    Raises
+    ------
+    SceneError
+        Naming the key (relative to the table) and the choices, for an unknown key, a
+        flag that is not a boolean or a tolerance that is not a finite number >= 0.
+    """
+    if not isinstance(mapping, Mapping):
+        raise SceneError("cleaning must be a table of "
+                         f"{', '.join(_POLICY_TYPES)}", source)
+    for key, value in mapping.items():
+        if key not in _POLICY_TYPES:
+            raise SceneError(f"unknown cleaning rule {key!r}; choices: "
+                             f"{', '.join(_POLICY_TYPES)}", source, key)
+        if _POLICY_TYPES[key] == "bool" and not isinstance(value, bool):
+            raise SceneError(f"must be true or false (got {value!r})", source, key)
+        if _POLICY_TYPES[key] == "float" and (
+                isinstance(value, bool) or not isinstance(value, (int, float))
+                or not math.isfinite(value) or value < 0):
+            raise SceneError(f"must be a finite number >= 0, in the column's own unit "
+                             f"(got {value!r})", source, key)
+    return CleaningPolicy(**{k: float(v) if _POLICY_TYPES[k] == "float" else v
+                             for k, v in mapping.items()})
+
+
+_FORMAT_KEYS = ("header_line", "columns", "metadata", "constants", "cleaning")
+
+
+def format_options(table: Mapping, source: str | None = None,
+                   key: str = "data.format") -> dict:
+    """Reader keyword arguments from a TOML ``[data.format]`` table (module docstring).
+
+    Raises
+    ------
+    SceneError
+        Naming the dotted key, for an unknown key or a value of the wrong type.
+    """
+    options = {}
+    for name, value in table.items():
+        where = f"{key}.{name}"
+        if name not in _FORMAT_KEYS:
+            raise SceneError(f"unknown key {name!r}; choices: {', '.join(_FORMAT_KEYS)}",
+                             source, where)
+        if name == "header_line" and (isinstance(value, bool) or not isinstance(value, int)
+                                      or value < 1):
+            raise SceneError(f"must be a line number >= 1 (got {value!r})", source, where)
+        if name in ("columns", "metadata", "constants"):
+            strings = name != "constants"
+            if not isinstance(value, Mapping) or not all(
+                    isinstance(v, str) or (not strings and isinstance(v, (int, float))
+                                           and not isinstance(v, bool))
+                    for v in value.values()):
+                kind = "strings" if strings else "strings or numbers"
+                raise SceneError(f"must be a table of {kind}", source, where)
+        if name == "cleaning":
+            try:
+                value = cleaning_policy(value, source)
+            except SceneError as exc:
+                raise SceneError(exc.rule, source,
+                                 where + (f".{exc.key}" if exc.key else "")) from None
+        options[name] = value
+    return options
