@@ -19,8 +19,8 @@ import numpy as np
 
 from .errors import DataError
 
-__all__ = ["read_lines", "comment_block", "records", "meta_value", "format_value",
-           "atomic_open", "finite_vector"]
+__all__ = ["read_lines", "comment_block", "records", "parse_number", "meta_value",
+           "format_value", "atomic_open", "finite_vector"]
 
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 
@@ -42,10 +42,15 @@ def read_lines(path: str) -> list[str]:
 
 
 def comment_block(lines: list[str]) -> tuple[tuple[str, ...], int]:
-    """Leading ``#`` lines without the ``# ``, and the index of the first other line."""
+    """Leading ``#`` lines without the ``# ``, and the index of the first other line.
+
+    A line is a comment when its first cell starts with ``#``, quoted or not (a
+    spreadsheet quotes a cell such as ``"# a, b"`` that holds a comma)."""
     comments = []
     for index, text in enumerate(lines):
         text = text.strip()
+        if text.startswith('"#'):
+            text = next(csv.reader([text]), [""])[0]
         if text and not text.startswith("#"):
             return tuple(comments), index
         if text:
@@ -67,10 +72,17 @@ def records(path: str, lines: list[str], offset: int) -> Iterator[tuple[int, lis
         raise DataError(f"malformed CSV ({exc})", path=path, line=offset + first) from None
 
 
+def parse_number(text: str) -> float | None:
+    """The finite number a cell holds, or None."""
+    if not _NUMBER.fullmatch(text) or not math.isfinite(float(text)):
+        return None
+    return float(text)
+
+
 def meta_value(text: str) -> float | str:
     """A metadata cell: a float when it reads as a finite number, else the text."""
-    is_number = _NUMBER.fullmatch(text) and math.isfinite(float(text))
-    return float(text) if is_number else text
+    value = parse_number(text)
+    return text if value is None else value
 
 
 def format_value(value) -> str:

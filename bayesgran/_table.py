@@ -37,24 +37,19 @@ from __future__ import annotations
 
 import math
 import os
-import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
-from typing import NamedTuple
+from typing import NamedTuple, NoReturn
 
 import numpy as np
 
-from ._csv import comment_block, meta_value, read_lines, records
-from .errors import DataError, SceneError
+from ._csv import comment_block, meta_value, parse_number, read_lines, records
+from .errors import MAX_LISTED, DataProblems, Problem, SceneError
 
 __all__ = ["CleaningPolicy", "CleaningRecord", "DataProblems", "MAX_LISTED", "Problem",
-           "Row", "Schema", "Table", "cleaning_policy", "format_options", "freeze",
-           "line_span", "parse_number", "unit_of"]
+           "ProblemLog", "Row", "Schema", "Table", "cell_number", "cleaning_policy",
+           "format_options", "freeze", "line_span", "parse_number", "unit_of"]
 
-MAX_LISTED = 20
-"""Most problems a message lists; the rest are counted."""
-
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 IGNORE = "ignore"
 
 
@@ -116,39 +111,32 @@ class CleaningRecord:
     detail: str
 
 
-class Problem(NamedTuple):
-    """One broken rule: 1-based line (None: not on a line), column (lab name), rule."""
+class ProblemLog:
+    """The problems of one file (or one set of arrays), collected to be raised together.
 
-    line: int | None
-    column: str | None
-    rule: str
+    Parameters
+    ----------
+    path : str or None
+        The file (None for arrays).
+    """
 
+    def __init__(self, path: str | None):
+        self.path = path
+        self.problems: list[Problem] = []
 
-class DataProblems(DataError):
-    """Every problem of one file. ``line``/``column``/``rule`` are the first problem's
-    (by line); ``problems`` holds them all. The message is the first problem's, as a
-    DataError states it, then the others, one a line, :data:`MAX_LISTED` in all at
-    most and the rest counted."""
+    def add(self, rule: str, line: int | None = None, column: str | None = None) -> None:
+        """Collect a problem (raised by :meth:`check`)."""
+        self.problems.append(Problem(line, column, rule))
 
-    def __init__(self, path: str, problems: list[Problem]):
-        problems = sorted(problems, key=lambda p: p.line or 0)
-        first = problems[0]
-        super().__init__(first.rule, path, first.line, first.column)
-        self.problems = tuple(problems)
-        if len(problems) > 1:
-            more = len(problems) - 1
-            listed = [f"  {_where(p)}{p.rule}" for p in problems[1:MAX_LISTED]]
-            if len(problems) > MAX_LISTED:
-                listed.append(f"  ... and {len(problems) - MAX_LISTED} more not listed")
-            head = f"{self.args[0]}\n{more} more problem{'s' if more > 1 else ''} in this file:"
-            self.args = ("\n".join([head, *listed]),)
+    def check(self) -> None:
+        """Raise every problem collected so far, as one :class:`DataProblems`."""
+        if self.problems:
+            raise DataProblems(self.path, self.problems)
 
-
-def _where(problem: Problem) -> str:
-    where = [f"line {problem.line}"] if problem.line is not None else []
-    if problem.column is not None:
-        where.append(f"column '{problem.column}'")
-    return f"{', '.join(where)}: " if where else ""
+    def fail(self, rule: str, line: int | None = None, column: str | None = None) -> NoReturn:
+        """A problem that stops the checks: raised at once, with those collected so far."""
+        self.add(rule, line, column)
+        raise DataProblems(self.path, self.problems)
 
 
 @dataclass(frozen=True)
@@ -201,11 +189,19 @@ def freeze(obj, *names: str) -> None:
             object.__setattr__(obj, name, array)
 
 
-def parse_number(text: str) -> float | None:
-    """The finite number a cell holds, or None."""
-    if not _NUMBER.fullmatch(text) or not math.isfinite(float(text)):
-        return None
-    return float(text)
+def cell_number(log: ProblemLog, text: str, label: str | None, line: int | None,
+                column: str | None, empty_hint: str = "") -> float:
+    """The finite number a cell holds; NaN and a problem in `log` if there is none:
+    ``missing <label> (empty cell)<empty_hint>`` or ``<label> '<text>' is not a
+    number`` (without a label: ``missing value (empty cell)``, ``'<text>' is not a
+    number``)."""
+    value = parse_number(text)
+    if not text:
+        log.add(f"missing {label or 'value'} (empty cell){empty_hint}", line, column)
+    elif value is None:
+        log.add(f"{label} {text!r} is not a number" if label else f"{text!r} is not a number",
+                line, column)
+    return math.nan if value is None else value
 
 
 def unit_of(key: str) -> str:
@@ -239,7 +235,8 @@ class Table:
         self.path, self.schema = os.fspath(path), schema
         self.policy = (cleaning if isinstance(cleaning, CleaningPolicy)
                        else cleaning_policy(cleaning or {}))
-        self.problems: list[Problem] = []
+        self.log = ProblemLog(self.path)
+        self.problems = self.log.problems  # the log's list, for counting
         self.cleaning: list[CleaningRecord] = []
         self.info: dict = {}  # unmapped metadata lines, by the lab's label
         self.fixed: dict[str, _Fixed] = {}
@@ -272,12 +269,11 @@ class Table:
     # ------------------------------------------------------------ problems and records
     def add(self, rule: str, line: int | None = None, column: str | None = None) -> None:
         """Collect a problem (raised by :meth:`check`)."""
-        self.problems.append(Problem(line, column, rule))
+        self.log.add(rule, line, column)
 
     def check(self) -> None:
         """Raise every problem collected so far, as one DataProblems."""
-        if self.problems:
-            raise DataProblems(self.path, self.problems)
+        self.log.check()
 
     def record(self, line: int, rule: str, action: str, detail: str) -> None:
         self.cleaning.append(CleaningRecord(self.path, line, rule, action, detail))
@@ -449,15 +445,10 @@ class Table:
         """The number in the cell (file units); NaN and a problem if there is none.
         An empty cell of a `channel` (a measurement that ``skip_blank_rows`` checks)
         names that option."""
-        text = row.cells[key]
-        value = parse_number(text)
-        if not text:
-            hint = ("; set cleaning skip_blank_rows = true to drop rows with an empty "
-                    "measurement" if channel else "")
-            self.fail_at(f"missing {label} (empty cell){hint}", key, row.line)
-        elif value is None:
-            self.fail_at(f"{label} {text!r} is not a number", key, row.line)
-        return math.nan if value is None else value
+        hint = ("; set cleaning skip_blank_rows = true to drop rows with an empty "
+                "measurement" if channel else "")
+        return cell_number(self.log, row.cells[key], label, self.line_of(key, row.line),
+                           self.label(key), hint)
 
     def groups(self, stem: str) -> list[tuple[str, list[Row]]]:
         """Rows by test, in file order (one test named `stem` without a test column)."""

@@ -25,23 +25,37 @@ Column names are case-insensitive and stripped of whitespace.
   ``mass_g``, a ``total_mass_g`` column is checked against the sum of the masses
   (ASTM C136: within 0.3 %).
 
-Every broken rule raises :class:`bayesgran.errors.DataError` naming the file,
-line, column and offending value.  Nothing is converted or guessed silently.
+Every broken rule is reported, naming the file, line, column and offending value
+in the file's own units (percent as percent, um as um); all the problems of a file
+are raised together as one :class:`bayesgran.errors.DataProblems` (a
+:class:`~bayesgran.errors.DataError`). Nothing is converted or guessed silently.
+
+Which checks depend on which: a header problem (no size or value column) stops the
+reading, as the rows cannot be read without one. Each row is checked on its own
+(numbers, sample name, pan placement, size > 0, amounts >= 0); a row without a
+sample name belongs to no curve. Within a curve, sizes are checked for duplicates,
+and values for their range and for passing decreasing with size, on the rows whose
+cells are readable (the first row of a repeated size stands for it). The checks
+that need the whole curve (at least 3 sieves, sizes that look like micrometres, one
+pan row and the sum of the retained amounts, ``total_mass_g``) are made only on a
+curve whose every row passed its own checks and whose sizes are distinct, and only
+if every row names its sample (an unnamed row may belong to any curve).
 """
 
 from __future__ import annotations
 
 import csv
+import math
 import os
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import NamedTuple, NoReturn
+from typing import NamedTuple
 
 import numpy as np
 
 from bayesgran._csv import atomic_open, finite_vector, format_value, meta_value
-from bayesgran._table import Row, Schema, Table, parse_number
+from bayesgran._table import ProblemLog, Row, Schema, Table, cell_number
 from bayesgran.errors import DataError
 
 __all__ = ["SieveCurve", "SieveData", "read_sieve_csv", "sieve_curve", "write_sieve_csv"]
@@ -149,11 +163,12 @@ class SieveData:
 
 @dataclass(frozen=True)
 class _Context:
-    """Where the data come from and which columns hold them (for messages)."""
+    """Where the problems go and which columns hold the data (for messages)."""
 
-    path: str | None
+    log: ProblemLog
     size_column: str
     value_column: str
+    names: dict[str, str] = field(default_factory=dict)  # key -> the file's spelling
 
     @property
     def size_unit(self) -> str:
@@ -167,12 +182,14 @@ class _Context:
     def value_unit(self) -> str:
         return _VALUE_COLUMNS[self.value_column][1]
 
-    def fail(self, rule: str, line: int | None = None, column: str | None = None) -> NoReturn:
-        raise DataError(rule, path=self.path, line=line, column=column)
+    def name(self, key: str) -> str:
+        """The column as the file spells it."""
+        return self.names.get(key, key)
 
-    def fail_row(self, rule: str, row: _Row, column: str | None = None) -> NoReturn:
+    def add_row(self, rule: str, row: _Row, key: str) -> None:
+        """Collect a problem with the cell of column `key` of `row`."""
         where = "" if row.line is not None else f" (entry {row.index})"
-        self.fail(rule + where, row.line, column)
+        self.log.add(rule + where, row.line, self.name(key))
 
 
 class _Columns(NamedTuple):
@@ -189,11 +206,17 @@ class _Row:
     line: int | None  # file line; None for arrays
     index: int
     size_text: str
-    size: float  # mm; 0.0 for the pan
+    size: float  # mm; 0.0 for the pan; NaN if unreadable
     value_text: str
-    value: float
+    value: float  # NaN if unreadable
     sample: str
     meta: dict[str, str] = field(default_factory=dict)
+    ok: bool = True  # readable and passed the checks of a row on its own
+
+    @property
+    def readable(self) -> bool:
+        """Both cells hold numbers (the pan's ``pan`` reads as size 0)."""
+        return not (math.isnan(self.size) or math.isnan(self.value))
 
 
 def read_sieve_csv(path: str | os.PathLike) -> SieveData:
@@ -218,18 +241,23 @@ def read_sieve_csv(path: str | os.PathLike) -> SieveData:
 
     Raises
     ------
-    DataError
-        If the file breaks any rule; the message names the line and column.
+    DataProblems
+        If the file breaks any rule: every problem (module docstring), each naming
+        the line and column; a :class:`~bayesgran.errors.DataError`.
     """
     table = Table(path, _SCHEMA)
     ctx, columns = _parse_header(table)
-    rows = [_parse_row(ctx, columns, row, index, Path(table.path).stem)
-            for index, row in enumerate(table.rows)]
     groups: dict[str, list[_Row]] = {}
-    for row in rows:
-        groups.setdefault(row.sample, []).append(row)
-    curves = tuple(_build_curve(ctx, name, group, _sample_metadata(ctx, group))
-                   for name, group in groups.items())
+    unnamed = False  # a row without a sample name may belong to any curve
+    for index, row in enumerate(table.rows):
+        parsed = _parse_row(ctx, columns, row, index, Path(table.path).stem)
+        if parsed is None:
+            unnamed = True
+        else:
+            groups.setdefault(parsed.sample, []).append(parsed)
+    curves = tuple(_build_curve(ctx, name, group, _sample_metadata(ctx, group),
+                                whole=not unnamed) for name, group in groups.items())
+    ctx.log.check()
     return SieveData(table.path, curves, table.header)
 
 
@@ -256,17 +284,20 @@ def sieve_curve(size_mm, passing, sample: str = "curve",
     Raises
     ------
     DataError
-        If a rule is broken; entries are numbered from 0 in the given order.
+        If a rule is broken (a :class:`~bayesgran.errors.DataProblems` listing every
+        problem); entries are numbered from 0 in the given order.
     """
-    ctx = _Context(None, "size_mm", "passing")
-    sizes, values = _as_vector(ctx, size_mm, "size_mm"), _as_vector(ctx, passing, "passing")
+    ctx = _Context(ProblemLog(None), "size_mm", "passing")
+    sizes = finite_vector(size_mm, "size_mm", ctx.log.fail)
+    values = finite_vector(passing, "passing", ctx.log.fail)
     if sizes.size != values.size:
-        ctx.fail(f"size_mm has {sizes.size} entries but passing has {values.size}")
+        ctx.log.fail(f"size_mm has {sizes.size} entries but passing has {values.size}")
     rows = [_Row(None, i, f"{s:g}", float(s), f"{p:g}", float(p), sample)
             for i, (s, p) in enumerate(zip(sizes, values))]
-    for row in rows:
-        _check_row(ctx, row)
-    return _build_curve(ctx, sample, rows, dict(metadata or {}))
+    curve = _build_curve(ctx, sample, [_checked_row(ctx, row) for row in rows],
+                         dict(metadata or {}))
+    ctx.log.check()
+    return curve
 
 
 def write_sieve_csv(data: SieveData | Sequence[SieveCurve], path: str | os.PathLike,
@@ -317,122 +348,145 @@ def write_sieve_csv(data: SieveData | Sequence[SieveCurve], path: str | os.PathL
 
 
 def _parse_header(table: Table) -> tuple[_Context, _Columns]:
-    path, line, keys = table.path, table.header_line, list(table.index)
-    if "size" in keys:
-        raise DataError("the size column must name its unit: call it size_mm (millimetres) or "
-                        "size_um (micrometres)", path, line, "size")
+    """The layout of the columns; every header problem raised at once."""
+    line, keys = table.header_line, list(table.index)
     found = ", ".join(table.names)
     sizes = [key for key in keys if key in _SIZE_SCALE]
-    if len(sizes) != 1:
-        raise DataError(f"expected exactly one size column, size_mm or size_um "
-                        f"(columns found: {found})", path, line)
+    if "size" in keys:
+        table.add("the size column must name its unit: call it size_mm (millimetres) or "
+                  "size_um (micrometres)", line, table.label("size"))
+    elif len(sizes) != 1:
+        table.add(f"expected exactly one size column, size_mm or size_um (columns found: "
+                  f"{found})", line)
     values = [key for key in keys if key in _VALUE_COLUMNS]
     if len(values) != 1:
-        raise DataError(f"expected exactly one value column, one of "
-                        f"{', '.join(_VALUE_COLUMNS)} (columns found: {found})", path, line)
+        table.add(f"expected exactly one value column, one of {', '.join(_VALUE_COLUMNS)} "
+                  f"(columns found: {found})", line)
+    table.check()
     columns = _Columns(sizes[0], values[0], "sample" if "sample" in keys else None,
                        tuple((key, table.label(key)) for key in keys if key not in _RESERVED))
-    return _Context(path, sizes[0], values[0]), columns
+    names = {key: table.label(key) for key in (sizes[0], values[0], "sample")
+             if key in table.index}
+    return _Context(table.log, sizes[0], values[0], names), columns
 
 
-def _parse_row(ctx: _Context, columns: _Columns, row: Row, index: int, sample: str) -> _Row:
+def _parse_row(ctx: _Context, columns: _Columns, row: Row, index: int,
+               sample: str) -> _Row | None:
+    """The row with its own checks made; None for a row without a sample name."""
     line, cells = row
     size_text, value_text = cells[columns.size], cells[columns.value]
-    size = 0.0 if size_text.lower() == "pan" else (
-        _number(ctx, size_text, line, ctx.size_column) * _SIZE_SCALE[ctx.size_column])
-    value = _number(ctx, value_text, line, ctx.value_column)
+    size = 0.0 if size_text.lower() == "pan" else _SIZE_SCALE[ctx.size_column] * cell_number(
+        ctx.log, size_text, None, line, ctx.name(columns.size))
+    value = cell_number(ctx.log, value_text, None, line, ctx.name(columns.value))
     if columns.sample is not None:
         sample = cells[columns.sample]
         if not sample:
-            ctx.fail("missing sample name", line, "sample")
-    parsed = _Row(line, index, size_text, size, value_text, value, sample,
-                  {name: cells[key] for key, name in columns.meta})
-    _check_row(ctx, parsed)
-    return parsed
+            ctx.log.add("missing sample name", line, ctx.name("sample"))
+            return None
+    return _checked_row(ctx, _Row(line, index, size_text, size, value_text, value, sample,
+                                  {name: cells[key] for key, name in columns.meta}))
 
 
-def _number(ctx: _Context, text: str, line: int, column: str) -> float:
-    if not text:
-        ctx.fail("missing value (empty cell)", line, column)
-    value = parse_number(text)
-    if value is None:
-        ctx.fail(f"{text!r} is not a number", line, column)
-    return value
-
-
-def _as_vector(ctx: _Context, values, column: str) -> np.ndarray:
-    return finite_vector(values, column, ctx.fail)
-
-
-def _check_row(ctx: _Context, row: _Row) -> None:
-    """Rules one row breaks on its own: pan placement, size sign, negative amounts."""
+def _checked_row(ctx: _Context, row: _Row) -> _Row:
+    """`row` after the rules it breaks on its own (pan placement, size sign, negative
+    amounts), ``ok`` if it is readable and breaks none."""
+    before = len(ctx.log.problems)
     if row.size == 0 and ctx.value_column not in _RETAINED:
-        ctx.fail_row(f"pan row (size {row.size_text!r}) in a {ctx.value_column} layout: passing "
-                     "at size 0 is meaningless; a pan row is only allowed with retained_pct or "
-                     "mass_g", row, ctx.size_column)
+        ctx.add_row(f"pan row (size {row.size_text!r}) in a {ctx.value_column} layout: passing "
+                    "at size 0 is meaningless; a pan row is only allowed with retained_pct or "
+                    "mass_g", row, ctx.size_column)
     if row.size < 0:
-        ctx.fail_row(f"sieve size must be > 0 (got {row.size_text} {ctx.size_unit})",
-                     row, ctx.size_column)
+        ctx.add_row(f"sieve size must be > 0 (got {row.size_text} {ctx.size_unit})",
+                    row, ctx.size_column)
     if ctx.value_column in _RETAINED and row.value < 0:
-        ctx.fail_row(f"{ctx.value_label} must not be negative (got {row.value_text}"
-                     f"{ctx.value_unit})", row, ctx.value_column)
+        ctx.add_row(f"{ctx.value_label} must not be negative (got {row.value_text}"
+                    f"{ctx.value_unit})", row, ctx.value_column)
+    return replace(row, ok=row.readable and len(ctx.log.problems) == before)
 
 
 def _sample_metadata(ctx: _Context, rows: list[_Row]) -> dict:
+    """The metadata of a curve (its first row's); each row that differs is a problem."""
     first = rows[0]
     for row in rows[1:]:
         for name, text in row.meta.items():
             if meta_value(text) != meta_value(first.meta[name]):
-                ctx.fail(f"metadata must be constant within sample {row.sample!r}: {text!r} here "
-                         f"but {first.meta[name]!r} at line {first.line}", row.line, name)
+                ctx.log.add(f"metadata must be constant within sample {row.sample!r}: {text!r} "
+                            f"here but {first.meta[name]!r} at line {first.line}", row.line,
+                            name)
     return {name: meta_value(text) for name, text in first.meta.items() if text}
 
 
-def _build_curve(ctx: _Context, name: str, rows: list[_Row], metadata: dict) -> SieveCurve:
-    pans = [row for row in rows if row.size == 0]
-    sieves = sorted((row for row in rows if row.size > 0), key=lambda row: row.size)
-    _check_sizes(ctx, name, sieves, rows[0])
+def _build_curve(ctx: _Context, name: str, rows: list[_Row], metadata: dict,
+                 whole: bool = True) -> SieveCurve | None:
+    """The curve, or None if one of its rules is broken (each broken rule collected).
+    The checks of the whole curve are made only if `whole` (the curve holds all its
+    rows) and every row passed its own checks."""
+    before = len(ctx.log.problems)
+    readable = [row for row in rows if row.readable]
+    pans = [row for row in readable if row.size == 0]
+    sieves = _distinct_sizes(ctx, name, sorted((row for row in readable if row.size > 0),
+                                               key=lambda row: row.size))
+    complete = whole and len(ctx.log.problems) == before and all(row.ok for row in rows)
+    if complete:
+        _check_sieve_set(ctx, name, sieves, rows[0])
     if ctx.value_column in _RETAINED:
-        passing = _passing_from_retained(ctx, name, pans, sieves, metadata, rows[0])
+        passing = (_passing_from_retained(ctx, name, pans, sieves, metadata, rows[0])
+                   if complete else None)
     else:
         passing = _checked_passing(ctx, sieves)
+    if len(ctx.log.problems) > before or not complete:
+        return None
     return SieveCurve(name, np.array([row.size for row in sieves]), passing, metadata)
 
 
-def _check_sizes(ctx: _Context, name: str, sieves: list[_Row], first: _Row) -> None:
-    for previous, row in zip(sieves, sieves[1:]):
-        if row.size == previous.size:
-            where = (f"line {previous.line}" if previous.line is not None
-                     else f"entry {previous.index}")
-            ctx.fail_row(f"duplicate size {row.size_text} {ctx.size_unit} in sample {name!r} "
-                         f"(also at {where})", row, ctx.size_column)
+def _distinct_sizes(ctx: _Context, name: str, sieves: list[_Row]) -> list[_Row]:
+    """The rows of `sieves` (sorted by size) with a size of their own; each repeat of a
+    size is a problem."""
+    kept = sieves[:1]
+    for row in sieves[1:]:
+        if row.size != kept[-1].size:
+            kept.append(row)
+            continue
+        previous = kept[-1]
+        where = (f"line {previous.line}" if previous.line is not None
+                 else f"entry {previous.index}")
+        ctx.add_row(f"duplicate size {row.size_text} {ctx.size_unit} in sample {name!r} "
+                    f"(also at {where})", row, ctx.size_column)
+    return kept
+
+
+def _check_sieve_set(ctx: _Context, name: str, sieves: list[_Row], first: _Row) -> None:
+    """At least 3 sieves, and sizes in millimetres that do not look like micrometres."""
     if len(sieves) < 3:
-        ctx.fail_row(f"sample {name!r} has {len(sieves)} sieve size(s); at least 3 are needed",
-                     first, ctx.size_column)
+        ctx.add_row(f"sample {name!r} has {len(sieves)} sieve size(s); at least 3 are needed",
+                    first, ctx.size_column)
+        return
     top = sieves[-1]
     standard = all(row.size.is_integer() and int(row.size) in _UM_SERIES for row in sieves)
     if ctx.size_column == "size_mm" and (top.size > 500 or (top.size > 20 and standard)):
         reason = ("larger than 500 mm" if top.size > 500
                   else "and all sizes are standard sieve apertures in micrometres")
-        ctx.fail_row(f"sizes look like micrometres (largest {top.size_text} mm, {reason}); if "
-                     "they are micrometres, rename the column to size_um", top, "size_mm")
+        ctx.add_row(f"sizes look like micrometres (largest {top.size_text} mm, {reason}); if "
+                    "they are micrometres, rename the column to size_um", top, "size_mm")
 
 
 def _checked_passing(ctx: _Context, sieves: list[_Row]) -> np.ndarray:
-    """Passing fractions of a passing layout, after range and monotonicity checks."""
+    """Passing fractions of a passing layout; range and monotonicity problems collected."""
     values = np.array([row.value for row in sieves])
-    if ctx.value_column == "passing" and 1 < values.max() <= 100:
-        row = next(row for row in sieves if row.value > 1)
-        ctx.fail_row(f"fraction passing {row.value_text} is > 1 and all values are <= 100: "
-                     "this looks like percent; name the column passing_pct", row, "passing")
     top = 100 if ctx.value_column == "passing_pct" else 1
-    for row in sieves:
-        if not 0 <= row.value <= top:
-            ctx.fail_row(f"{ctx.value_label} must be between 0 and {top}{ctx.value_unit} "
-                         f"(got {row.value_text}{ctx.value_unit})", row, ctx.value_column)
+    looks_percent = [row for row in sieves if row.value > 1]
+    if ctx.value_column == "passing" and looks_percent and values.max() <= 100:
+        ctx.add_row(f"fraction passing {looks_percent[0].value_text} is > 1 and all values are "
+                    "<= 100: this looks like percent; name the column passing_pct",
+                    looks_percent[0], "passing")
+    else:
+        for row in sieves:
+            if not 0 <= row.value <= top:
+                ctx.add_row(f"{ctx.value_label} must be between 0 and {top}{ctx.value_unit} "
+                            f"(got {row.value_text}{ctx.value_unit})", row, ctx.value_column)
     for previous, row in zip(sieves, sieves[1:]):
         if row.value < previous.value:
-            ctx.fail_row(
+            ctx.add_row(
                 f"{ctx.value_label} must not decrease with size ({row.size_text} {ctx.size_unit}: "
                 f"{row.value_text}{ctx.value_unit} < {previous.value_text}{ctx.value_unit} at "
                 f"{previous.size_text} {ctx.size_unit})", row, ctx.value_column)
@@ -440,25 +494,30 @@ def _checked_passing(ctx: _Context, sieves: list[_Row]) -> np.ndarray:
 
 
 def _passing_from_retained(ctx: _Context, name: str, pans: list[_Row], sieves: list[_Row],
-                           metadata: dict, first: _Row) -> np.ndarray:
-    """passing(s_k) = (pan + retained on sieves finer than s_k) / total."""
+                           metadata: dict, first: _Row) -> np.ndarray | None:
+    """passing(s_k) = (pan + retained on sieves finer than s_k) / total; None (and the
+    problem collected) without exactly one pan row or with amounts summing to 0."""
     if not pans:
-        ctx.fail_row(f"sample {name!r} has no pan row; the {ctx.value_column} layout needs one "
-                     "(size 'pan' or 0) holding the material finer than the smallest sieve",
-                     first, ctx.size_column)
+        ctx.add_row(f"sample {name!r} has no pan row; the {ctx.value_column} layout needs one "
+                    "(size 'pan' or 0) holding the material finer than the smallest sieve",
+                    first, ctx.size_column)
+        return None
     if len(pans) > 1:
-        ctx.fail_row(f"duplicate pan row in sample {name!r} (also at line {pans[0].line})",
-                     pans[1], ctx.size_column)
+        for pan in pans[1:]:
+            ctx.add_row(f"duplicate pan row in sample {name!r} (also at line {pans[0].line})",
+                        pan, ctx.size_column)
+        return None
     amounts = np.array([pans[0].value] + [row.value for row in sieves])
     total = float(amounts.sum())
     if total <= 0:
-        ctx.fail_row(f"{ctx.value_label} of sample {name!r} sums to 0", first, ctx.value_column)
+        ctx.add_row(f"{ctx.value_label} of sample {name!r} sums to 0", first, ctx.value_column)
+        return None
     if ctx.value_column == "mass_g":
         _check_total_mass(ctx, total, metadata, first)
     elif abs(total - 100) > _PERCENT_SUM_LIMIT + _EPS:
-        ctx.fail_row(f"percent retained of sample {name!r} (pan included) sums to {total:g} %; "
-                     f"it must be 100 % within {_PERCENT_SUM_LIMIT} percentage points",
-                     first, ctx.value_column)
+        ctx.add_row(f"percent retained of sample {name!r} (pan included) sums to {total:g} %; "
+                    f"it must be 100 % within {_PERCENT_SUM_LIMIT} percentage points",
+                    first, ctx.value_column)
     return np.cumsum(amounts)[:-1] / total
 
 
@@ -468,12 +527,13 @@ def _check_total_mass(ctx: _Context, total: float, metadata: dict, first: _Row) 
         return
     expected = metadata[key]
     if not isinstance(expected, float) or expected <= 0:
-        ctx.fail_row(f"total_mass_g must be a positive mass in grams (got {expected!r})",
-                     first, key)
+        ctx.add_row(f"total_mass_g must be a positive mass in grams (got {expected!r})",
+                    first, key)
+        return
     difference = abs(total - expected) / expected * 100
     if difference > _MASS_LIMIT_PCT + _EPS:
-        ctx.fail_row(f"retained masses sum to {total:g} g but total_mass_g is {expected:g} g "
-                     f"(difference {difference:.2f} %, limit {_MASS_LIMIT_PCT} %)", first, key)
+        ctx.add_row(f"retained masses sum to {total:g} g but total_mass_g is {expected:g} g "
+                    f"(difference {difference:.2f} %, limit {_MASS_LIMIT_PCT} %)", first, key)
 
 
 def _check_writable(curves: tuple[SieveCurve, ...], lines: tuple[str, ...]) -> list[str]:

@@ -25,8 +25,15 @@ Column names are case-insensitive and stripped of whitespace.
   which the Weibull calibration pools.
 
 The Jaeger stress ``F / d^2`` (N/mm^2 = MPa, T2.13) is computed on reading.
-At least 3 particles must have broken. Every broken rule raises
-:class:`bayesgran.errors.DataError` naming the file, line, column and value.
+At least 3 particles must have broken.
+
+Every broken rule is reported, naming the file, line, column (as the file spells it)
+and value in the file's own units; all the problems of a file are raised together as
+one :class:`bayesgran.errors.DataProblems` (a :class:`~bayesgran.errors.DataError`).
+A missing required column stops the reading (the rows cannot be read without it);
+every cell is then checked on its own, and every row against the first for the
+file-wide columns. The count of broken particles is checked only when every
+censoring flag is readable (an unreadable flag may be a broken particle).
 """
 
 from __future__ import annotations
@@ -35,12 +42,11 @@ import csv
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NoReturn
 
 import numpy as np
 
 from ._csv import atomic_open, finite_vector, format_value, meta_value
-from ._table import Schema, Table, parse_number
+from ._table import ProblemLog, Row, Schema, Table
 from .errors import DataError
 from .strength.weibull import jaeger_stress
 
@@ -139,16 +145,6 @@ class CrushingTests:
         return str(self.metadata.get("material", "crushing tests"))
 
 
-class _Where:
-    """Failure reporting for a file (line numbers) or for arrays (entry numbers)."""
-
-    def __init__(self, path: str | None):
-        self.path = path
-
-    def fail(self, rule: str, line: int | None = None, column: str | None = None) -> NoReturn:
-        raise DataError(rule, path=self.path, line=line, column=column)
-
-
 def read_crushing_csv(path: str | os.PathLike) -> CrushingTests:
     """Read and validate a CSV file of single-particle crushing tests.
 
@@ -164,36 +160,36 @@ def read_crushing_csv(path: str | os.PathLike) -> CrushingTests:
 
     Raises
     ------
-    DataError
-        If the file breaks a rule; the message names the line, column and rule.
+    DataProblems
+        If the file breaks a rule: every problem (module docstring), each naming the
+        line, column and rule; a :class:`~bayesgran.errors.DataError`.
     """
     table = Table(path, _SCHEMA)
-    where = _Where(table.path)
     missing = [_CANONICAL[key] for key in _REQUIRED if not table.has(key)]
     if missing:
-        where.fail(f"missing required column(s) {', '.join(missing)} (columns found: "
-                   f"{', '.join(table.names)})", table.header_line)
+        table.log.fail(f"missing required column(s) {', '.join(missing)} (columns found: "
+                       f"{', '.join(table.names)})", table.header_line)
     meta = table.others()
     sizes, forces, flags, contacts, labels, meta_rows = [], [], [], [], [], []
-    for line, cells in table.rows:
-        sizes.append(_positive(where, cells["size_mm"], line, "size_mm", "particle size",
-                               "mm"))
-        forces.append(_positive(where, cells["force_n"], line, "force_N", "force", "N"))
-        flags.append(_flag(where, cells["broken"], line))
+    for row in table.rows:
+        sizes.append(_positive(table, row, "size_mm", "particle size", "mm"))
+        forces.append(_positive(table, row, "force_n", "force", "N"))
+        flags.append(_flag(table, row))
         if table.has("coordination"):
-            contacts.append(_contacts(where, cells["coordination"], line))
+            contacts.append(_contacts(table, row))
         if table.has("sample"):
-            label = cells["sample"]
-            if not label:
-                where.fail("missing sample label (empty cell)", line, "sample")
-            labels.append(label)
-        meta_rows.append((line, {table.label(key): cells[key] for key in meta}))
-    broken = np.array(flags, bool)
-    _check_broken_count(where, broken, table.header_line)
-    return CrushingTests(np.array(sizes), np.array(forces), broken,
+            if not row.cells["sample"]:
+                table.fail_at("missing sample label (empty cell)", "sample", row.line)
+            labels.append(row.cells["sample"])
+        meta_rows.append((row.line, {table.label(key): row.cells[key] for key in meta}))
+    if None not in flags:
+        _check_broken_count(table.log, np.array(flags, bool), table.header_line,
+                            table.label("broken"))
+    metadata = _file_metadata(table.log, meta_rows)
+    table.check()
+    return CrushingTests(np.array(sizes), np.array(forces), np.array(flags, bool),
                          np.array(contacts) if table.has("coordination") else None,
-                         tuple(labels), _file_metadata(where, meta_rows), table.path,
-                         table.header)
+                         tuple(labels), metadata, table.path, table.header)
 
 
 def crushing_tests(size_mm, force_N, broken, coordination=None, sample: Sequence[str] = (),
@@ -218,38 +214,38 @@ def crushing_tests(size_mm, force_N, broken, coordination=None, sample: Sequence
     Raises
     ------
     DataError
-        If a rule is broken; entries are numbered from 0.
+        If a rule is broken (a :class:`~bayesgran.errors.DataProblems` listing every
+        value problem); entries are numbered from 0.
     """
-    where = _Where(None)
-    sizes = _vector(where, size_mm, "size_mm")
-    forces = _vector(where, force_N, "force_N")
+    log = ProblemLog(None)
+    sizes = finite_vector(size_mm, "size_mm", log.fail)
+    forces = finite_vector(force_N, "force_N", log.fail)
     flags = np.asarray(broken)
     if flags.shape != sizes.shape or forces.shape != sizes.shape:
-        where.fail(f"size_mm, force_N and broken must have the same length (got "
-                   f"{sizes.size}, {forces.size}, {flags.size})")
+        log.fail(f"size_mm, force_N and broken must have the same length (got "
+                 f"{sizes.size}, {forces.size}, {flags.size})")
     if flags.dtype != np.bool_ and not np.isin(flags, (0, 1)).all():
-        where.fail("broken must hold booleans or 0/1", column="broken")
+        log.fail("broken must hold booleans or 0/1", column="broken")
     for name, values, label, unit in (("size_mm", sizes, "particle size", "mm"),
                                       ("force_N", forces, "force", "N")):
-        bad = np.flatnonzero(values <= 0)
-        if bad.size:
-            where.fail(f"{label} must be > 0 (got {values[bad[0]]:g} {unit} at entry "
-                       f"{bad[0]})", column=name)
+        for i in np.flatnonzero(values <= 0):
+            log.add(f"{label} must be > 0 (got {values[i]:g} {unit} at entry {i})",
+                    column=name)
     contacts = None
     if coordination is not None:
-        contacts = _vector(where, coordination, "coordination")
+        contacts = finite_vector(coordination, "coordination", log.fail)
         if contacts.shape != sizes.shape:
-            where.fail("coordination must have one value per particle", column="coordination")
-        bad = np.flatnonzero(contacts <= 1)
-        if bad.size:
-            where.fail(f"coordination number must be > 1 (got {contacts[bad[0]]:g} at entry "
-                       f"{bad[0]}); h(C) needs ln(C - 1)", column="coordination")
+            log.fail("coordination must have one value per particle", column="coordination")
+        for i in np.flatnonzero(contacts <= 1):
+            log.add(f"coordination number must be > 1 (got {contacts[i]:g} at entry {i}); "
+                    "h(C) needs ln(C - 1)", column="coordination")
     labels = tuple(str(s) for s in sample)
     if labels and len(labels) != sizes.size:
-        where.fail(f"sample must have one label per particle (got {len(labels)} for "
-                   f"{sizes.size})", column="sample")
+        log.add(f"sample must have one label per particle (got {len(labels)} for "
+                f"{sizes.size})", column="sample")
     flags = flags.astype(bool)
-    _check_broken_count(where, flags, None)
+    _check_broken_count(log, flags, None, "broken")
+    log.check()
     return CrushingTests(sizes, forces, flags, contacts, labels, dict(metadata or {}),
                          None, tuple(header))
 
@@ -306,62 +302,50 @@ def write_crushing_csv(tests: CrushingTests, path: str | os.PathLike,
             writer.writerow(row + meta)
 
 
-def _number(where: _Where, text: str, line: int, column: str, label: str) -> float:
-    if not text:
-        where.fail(f"missing {label} (empty cell)", line, column)
-    value = parse_number(text)
-    if value is None:
-        where.fail(f"{label} {text!r} is not a number", line, column)
-    return value
-
-
-def _positive(where: _Where, text: str, line: int, column: str, label: str,
-              unit: str) -> float:
-    value = _number(where, text, line, column, label)
+def _positive(table: Table, row: Row, key: str, label: str, unit: str) -> float:
+    """The number in the cell, > 0; NaN (and the problem collected) otherwise."""
+    value = table.number(row, key, label)
     if value <= 0:
-        where.fail(f"{label} must be > 0 (got {text} {unit})", line, column)
+        table.fail_at(f"{label} must be > 0 (got {row.cells[key]} {unit})", key, row.line)
     return value
 
 
-def _flag(where: _Where, text: str, line: int) -> bool:
-    key = text.lower()
-    if key in _TRUE:
-        return True
-    if key in _FALSE:
-        return False
+def _flag(table: Table, row: Row) -> bool | None:
+    """The censoring flag; None (and the problem collected) if it is not one."""
+    text = row.cells["broken"]
+    if text.lower() in _TRUE | _FALSE:
+        return text.lower() in _TRUE
     shown = repr(text) if text else "an empty cell"
-    where.fail(f"censoring flag must be true/false, yes/no or 1/0 (got {shown}); write "
-               "false for a particle that did not break at the largest force applied",
-               line, "broken")
+    table.fail_at(f"censoring flag must be true/false, yes/no or 1/0 (got {shown}); write "
+                  "false for a particle that did not break at the largest force applied",
+                  "broken", row.line)
+    return None
 
 
-def _contacts(where: _Where, text: str, line: int) -> float:
-    value = _number(where, text, line, "coordination", "coordination number")
+def _contacts(table: Table, row: Row) -> float:
+    """The coordination number, > 1; NaN (and the problem collected) otherwise."""
+    value = table.number(row, "coordination", "coordination number")
     if value <= 1:
-        where.fail(f"coordination number must be > 1 (got {text}); h(C) needs ln(C - 1)",
-                   line, "coordination")
+        table.fail_at(f"coordination number must be > 1 (got {row.cells['coordination']}); "
+                      "h(C) needs ln(C - 1)", "coordination", row.line)
     return value
 
 
-def _check_broken_count(where: _Where, broken: np.ndarray, line: int | None) -> None:
+def _check_broken_count(log: ProblemLog, broken: np.ndarray, line: int | None,
+                        column: str) -> None:
     if broken.sum() < MIN_BROKEN:
-        where.fail(f"only {int(broken.sum())} of {broken.size} particles broke; at least "
-                   f"{MIN_BROKEN} broken particles are needed to estimate the Weibull "
-                   "parameters", line, "broken")
+        log.add(f"only {int(broken.sum())} of {broken.size} particles broke; at least "
+                f"{MIN_BROKEN} broken particles are needed to estimate the Weibull "
+                "parameters", line, column)
 
 
-def _file_metadata(where: _Where, rows: list[tuple[int, dict[str, str]]]) -> dict:
+def _file_metadata(log: ProblemLog, rows: list[tuple[int, dict[str, str]]]) -> dict:
+    """The file-wide columns (the first row's); each row that differs is a problem."""
     first_line, first = rows[0]
     for line, meta in rows[1:]:
         for name, text in meta.items():
             if meta_value(text) != meta_value(first[name]):
-                where.fail(f"column {name!r} must hold one value for the whole file (one "
-                           f"file = one population of particles): {text!r} here but "
-                           f"{first[name]!r} at line {first_line}; split the file", line, name)
+                log.add(f"column {name!r} must hold one value for the whole file (one "
+                        f"file = one population of particles): {text!r} here but "
+                        f"{first[name]!r} at line {first_line}; split the file", line, name)
     return {name: meta_value(text) for name, text in first.items() if text}
-
-
-def _vector(where: _Where, values, column: str) -> np.ndarray:
-    return finite_vector(values, column, where.fail)
-
-

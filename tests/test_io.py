@@ -292,7 +292,8 @@ def test_rule10_pan_row_in_passing_layout(tmp_path, pan):
 # --- metadata -----------------------------------------------------------------------------------
 
 def test_metadata_must_be_constant_within_sample(tmp_path):
-    text = "sample,size_mm,passing_pct,Stress_kPa\nA,0.3,1,100\nB,0.3,1,5\nA,0.6,30,200\n"
+    text = ("sample,size_mm,passing_pct,Stress_kPa\nA,0.3,1,100\nB,0.3,1,5\nA,0.6,30,200\n"
+            "A,1.18,100,100\nB,0.6,2,5\nB,1.18,100,5\n")
     refuse(tmp_path, text, "constant within sample 'A'", "'200'", "line 2",
            line=4, column="Stress_kPa")
 

@@ -37,8 +37,9 @@ fractions in percent. ``kind`` is ``input`` (the initial grading f, ``matrix`` e
     NCS1,input,,0,100
     NCS1,predicted_thesis,Tm1,25.1,74.9
 
-Every broken rule raises :class:`bayesgran.errors.DataError` naming the file, line,
-column, matrix and row.
+Every broken rule is reported naming the file, line, column, matrix and row; a
+reader collects all the problems of a file and raises them together as one
+:class:`bayesgran.errors.DataProblems` (a :class:`~bayesgran.errors.DataError`).
 
 Known bias (thesis §4.4): a matrix measured on uniformly graded samples always
 under-predicts the coarsest class of a mixture, because in a mixture the coarse
@@ -49,15 +50,14 @@ outputs are at hand.
 
 from __future__ import annotations
 
-import csv
 import math
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
+from .._csv import comment_block, read_lines, records
+from .._table import ProblemLog, cell_number
 from ..errors import DataError
 
 __all__ = ["ROW_SUM_TOL", "PERCENT_SUM_TOL", "BreakageMatrix", "MixtureRecord", "MixtureTable",
@@ -71,7 +71,6 @@ PERCENT_SUM_TOL = 0.5
 """Largest accepted deviation of a mixture row's sum from 100 %, in percentage points
 (the printed thesis outputs sum to 99.9-100.1)."""
 
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 _INPUT, _MEASURED, _PREDICTED = "input", "measured", "predicted_"
 
 
@@ -282,70 +281,49 @@ def coarse_class_bias(pred, observed) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- files
 
-def _read_records(path) -> tuple[tuple[str, ...], list[tuple[int, list[str]]]]:
-    """Leading comments (without '#') and the other non-blank records as (line, cells)."""
-    path = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise DataError("file not found", path) from None
-    except UnicodeDecodeError as exc:
-        raise DataError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", path) from None
-    except OSError as exc:
-        raise DataError(f"cannot read the file ({exc.strerror})", path) from None
-    lines = text.splitlines(keepends=True)
-    comments, start = [], 0
-    for start, raw in enumerate(lines):
-        stripped = raw.strip()
-        if stripped.startswith('"#'):  # a comment written as one quoted CSV cell
-            stripped = next(csv.reader([stripped]), [""])[0]
-        if stripped and not stripped.startswith("#"):
-            break
-        if stripped:
-            comments.append(stripped[1:].strip())
-    else:
-        start = len(lines)
-    reader = csv.reader(lines[start:], strict=True)
-    records, first = [], 1
-    try:
-        for cells in reader:
-            cells = [c.strip() for c in cells]
-            if any(cells):
-                records.append((start + first, cells))
-            first = reader.line_num + 1
-    except csv.Error as exc:
-        raise DataError(f"malformed CSV ({exc})", path, start + first) from None
-    if not records:
-        raise DataError("no header row (the file is empty or all comments)", path)
-    return tuple(comments), records
+def _read_records(path: str, log: ProblemLog, fixed: tuple[str, ...]
+                  ) -> tuple[tuple[str, ...], int, tuple[str, ...], list[tuple[int, list[str]]]]:
+    """Leading comments, header line, class labels and the data records as (line,
+    cells); a problem of the header raised at once (all of them)."""
+    lines = read_lines(path)
+    comments, start = comment_block(lines)
+    found = list(records(path, lines[start:], start))
+    if not found:
+        log.fail("no header row (the file holds only comment lines)")
+    (head_line, head), rows = found[0], found[1:]
+    classes = _header(log, head_line, head, fixed)
+    log.check()
+    if not rows:
+        log.fail("no rows after the header", head_line)
+    width = len(fixed) + len(classes)
+    for line, cells in rows:
+        if len(cells) != width:
+            log.add(f"row has {len(cells)} fields but the header has {width} columns", line)
+    return comments, head_line, classes, [row for row in rows if len(row[1]) == width]
 
 
-def _header(path, line, cells, fixed) -> tuple[str, ...]:
+def _header(log: ProblemLog, line: int, cells: list[str], fixed: tuple[str, ...]
+            ) -> tuple[str, ...]:
     names = [c.lower() for c in cells[:len(fixed)]]
     if names != list(fixed):
-        raise DataError(f"the header must start with {','.join(fixed)} and then name the "
-                        f"size classes fine -> coarse; got {','.join(cells)}", path, line)
+        log.add(f"the header must start with {','.join(fixed)} and then name the "
+                f"size classes fine -> coarse; got {','.join(cells)}", line)
     classes = tuple(cells[len(fixed):])
     if not classes:
-        raise DataError("the header names no size classes after "
-                        f"{','.join(fixed)}", path, line)
+        log.add(f"the header names no size classes after {','.join(fixed)}", line)
     for k, label in enumerate(classes):
         if not label:
-            raise DataError(f"size class column {k + 1} has no label", path, line)
-        if classes.index(label) != k:
-            raise DataError(f"size class '{label}' appears twice", path, line)
+            log.add(f"size class column {k + 1} has no label", line)
+        elif classes.index(label) != k:
+            log.add(f"size class '{label}' appears twice", line, label)
     return classes
 
 
-def _numbers(path, line, cells, classes) -> np.ndarray:
-    out = []
-    for label, text in zip(classes, cells):
-        if not text:
-            raise DataError("missing value (empty cell)", path, line, label)
-        if not _NUMBER.fullmatch(text) or not math.isfinite(float(text)):
-            raise DataError(f"{text!r} is not a number", path, line, label)
-        out.append(float(text))
-    return np.array(out)
+def _numbers(log: ProblemLog, line: int, cells: list[str],
+             classes: tuple[str, ...]) -> np.ndarray:
+    """The numbers of one row's class columns (NaN, and a problem, where there is none)."""
+    return np.array([cell_number(log, text, None, line, label)
+                     for label, text in zip(classes, cells)])
 
 
 def read_breakage_matrices(path, *, row_sum_tol: float = ROW_SUM_TOL,
@@ -355,40 +333,54 @@ def read_breakage_matrices(path, *, row_sum_tol: float = ROW_SUM_TOL,
     Returns ``{name: BreakageMatrix}`` in file order; each matrix carries the class
     labels of the header. ``row_sum_tol`` and ``renormalise`` as in
     :func:`breakage_matrix`.
+
+    Raises
+    ------
+    DataProblems
+        Every problem of the file (a :class:`~bayesgran.errors.DataError`): a header
+        problem stops the reading; then each row is checked on its own (width, matrix
+        name, parent class in order, numbers). A matrix whose rows all read is checked
+        for its number of rows and as a breakage matrix, up to its first broken rule.
     """
     path = str(path)
-    _comments, records = _read_records(path)
-    head_line, head = records[0]
-    classes = _header(path, head_line, head, ("matrix", "parent_class"))
-    ncol = 2 + len(classes)
+    log = ProblemLog(path)
+    _comments, head_line, classes, found = _read_records(path, log, ("matrix", "parent_class"))
     rows: dict[str, list[tuple[int, np.ndarray]]] = {}
-    for line, cells in records[1:]:
-        if len(cells) != ncol:
-            raise DataError(f"row has {len(cells)} fields but the header has {ncol} columns",
-                            path, line)
+    unread: set[str] = set()  # matrices with a row that did not read
+    for line, cells in found:
         name, parent = cells[0], cells[1]
         if not name:
-            raise DataError("missing matrix name", path, line, "matrix")
+            log.add("missing matrix name", line, "matrix")
+            continue
         got = rows.setdefault(name, [])
         if len(got) == len(classes):
-            raise DataError(f"matrix '{name}' already has its {len(classes)} rows; "
-                            "give each matrix a unique name", path, line, "matrix")
+            log.add(f"matrix '{name}' already has its {len(classes)} rows; "
+                    "give each matrix a unique name", line, "matrix")
+            continue
+        before = len(log.problems)
         expected = classes[len(got)]
         if parent != expected:
-            raise DataError(f"matrix '{name}': row {len(got) + 1} must be parent class "
-                            f"'{expected}' (rows in the header's class order, fine -> "
-                            f"coarse), got '{parent}'", path, line, "parent_class")
-        got.append((line, _numbers(path, line, cells[2:], classes)))
+            log.add(f"matrix '{name}': row {len(got) + 1} must be parent class "
+                    f"'{expected}' (rows in the header's class order, fine -> "
+                    f"coarse), got '{parent}'", line, "parent_class")
+        got.append((line, _numbers(log, line, cells[2:], classes)))
+        if len(log.problems) > before:
+            unread.add(name)
     out = {}
     for name, got in rows.items():
+        if name in unread:
+            continue
         if len(got) != len(classes):
-            raise DataError(f"matrix '{name}' has {len(got)} rows; it needs one per size "
-                            f"class ({len(classes)}: {', '.join(classes)})", path, got[-1][0])
-        out[name] = breakage_matrix([v for _, v in got], classes, name,
-                                    row_sum_tol=row_sum_tol, renormalise=renormalise,
-                                    path=path, lines=[ln for ln, _ in got])
-    if not out:
-        raise DataError("no matrix rows after the header", path, head_line)
+            log.add(f"matrix '{name}' has {len(got)} rows; it needs one per size "
+                    f"class ({len(classes)}: {', '.join(classes)})", got[-1][0])
+            continue
+        try:
+            out[name] = breakage_matrix([v for _, v in got], classes, name,
+                                        row_sum_tol=row_sum_tol, renormalise=renormalise,
+                                        path=path, lines=[ln for ln, _ in got])
+        except DataError as exc:
+            log.problems.extend(exc.problems)
+    log.check()
     return out
 
 
@@ -459,48 +451,60 @@ def read_mixtures(path, *, percent_sum_tol: float = PERCENT_SUM_TOL) -> MixtureT
     Each row must hold values in [0, 100] summing to 100 within ``percent_sum_tol``
     percentage points; outputs need an input row of the same test; ``(test, kind,
     matrix)`` is unique.
+
+    Raises
+    ------
+    DataProblems
+        Every problem of the file (a :class:`~bayesgran.errors.DataError`): a header
+        problem stops the reading; then every row is checked on its own (the sum only
+        when all its cells read as numbers), and each output for an input row of its
+        test (a refused input row counts as present).
     """
     path = str(path)
-    comments, records = _read_records(path)
-    head_line, head = records[0]
-    classes = _header(path, head_line, head, ("test", "kind", "matrix"))
-    ncol = 3 + len(classes)
+    log = ProblemLog(path)
+    comments, _head_line, classes, found = _read_records(path, log, ("test", "kind", "matrix"))
     out, seen = [], set()
-    for line, cells in records[1:]:
-        if len(cells) != ncol:
-            raise DataError(f"row has {len(cells)} fields but the header has {ncol} columns",
-                            path, line)
-        test, kind, matrix = cells[:3]
-        if not test:
-            raise DataError("missing test name", path, line, "test")
-        if kind not in (_INPUT, _MEASURED) and not (kind.startswith(_PREDICTED)
-                                                     and len(kind) > len(_PREDICTED)):
-            raise DataError(f"kind must be 'input', 'measured' or 'predicted_<source>' "
-                            f"(e.g. predicted_thesis), got {kind!r}", path, line, "kind")
-        if kind.startswith(_PREDICTED) and not matrix:
-            raise DataError(f"a {kind} row must name the matrix it was computed with",
-                            path, line, "matrix")
-        if not kind.startswith(_PREDICTED) and matrix:
-            raise DataError(f"an {kind} row takes no matrix (got {matrix!r}); leave it empty",
-                            path, line, "matrix")
-        key = (test, kind, matrix)
-        if key in seen:
-            raise DataError(f"test '{test}' has a second {kind} row"
-                            + (f" for matrix '{matrix}'" if matrix else ""), path, line)
-        seen.add(key)
-        pct = _numbers(path, line, cells[3:], classes)
-        for label, v in zip(classes, pct):
-            if not 0.0 <= v <= 100.0:
-                raise DataError(f"mass fraction {v:g} % is outside 0-100 %", path, line, label)
-        if abs(pct.sum() - 100.0) > percent_sum_tol:
-            raise DataError(f"mass fractions sum to {pct.sum():.4g} %, not 100 % within "
-                            f"{percent_sum_tol:g} percentage points", path, line)
-        out.append(MixtureRecord(test, kind, matrix or None, pct / 100.0, line))
-    if not out:
-        raise DataError("no rows after the header", path, head_line)
-    inputs = {r.test for r in out if r.kind == _INPUT}
+    for line, cells in found:
+        record = _mixture_record(log, line, cells, classes, seen, percent_sum_tol)
+        if record is not None:
+            out.append(record)
+    inputs = {cells[0] for _, cells in found if cells[1] == _INPUT}  # refused ones too
     for r in out:
         if r.kind != _INPUT and r.test not in inputs:
-            raise DataError(f"{r.kind} output of test '{r.test}' has no input row "
-                            "(kind 'input') giving its initial grading", path, r.line, "test")
+            log.add(f"{r.kind} output of test '{r.test}' has no input row "
+                    "(kind 'input') giving its initial grading", r.line, "test")
+    log.check()
     return MixtureTable(path, classes, tuple(out), comments)
+
+
+def _mixture_record(log: ProblemLog, line: int, cells: list[str], classes: tuple[str, ...],
+                    seen: set, percent_sum_tol: float) -> MixtureRecord | None:
+    """One row of a mixtures file, or None (its problems collected) if it breaks a rule."""
+    before = len(log.problems)
+    test, kind, matrix = cells[:3]
+    if not test:
+        log.add("missing test name", line, "test")
+    if kind not in (_INPUT, _MEASURED) and not (kind.startswith(_PREDICTED)
+                                                 and len(kind) > len(_PREDICTED)):
+        log.add(f"kind must be 'input', 'measured' or 'predicted_<source>' "
+                f"(e.g. predicted_thesis), got {kind!r}", line, "kind")
+    elif kind.startswith(_PREDICTED) and not matrix:
+        log.add(f"a {kind} row must name the matrix it was computed with", line, "matrix")
+    elif not kind.startswith(_PREDICTED) and matrix:
+        log.add(f"an {kind} row takes no matrix (got {matrix!r}); leave it empty",
+                line, "matrix")
+    key = (test, kind, matrix)
+    if test and key in seen:
+        log.add(f"test '{test}' has a second {kind} row"
+                + (f" for matrix '{matrix}'" if matrix else ""), line)
+    seen.add(key)
+    pct = _numbers(log, line, cells[3:], classes)
+    for label, v in zip(classes, pct):
+        if not 0.0 <= v <= 100.0 and not math.isnan(v):
+            log.add(f"mass fraction {v:g} % is outside 0-100 %", line, label)
+    if not np.isnan(pct).any() and abs(pct.sum() - 100.0) > percent_sum_tol:
+        log.add(f"mass fractions sum to {pct.sum():.4g} %, not 100 % within "
+                f"{percent_sum_tol:g} percentage points", line)
+    if len(log.problems) > before:
+        return None
+    return MixtureRecord(test, kind, matrix or None, pct / 100.0, line)
