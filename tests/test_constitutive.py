@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from bayesgran.constitutive import model as cm
+from bayesgran.errors import DataError
 from bayesgran.constitutive.reference import (
     isotropic_plastic_work_quad,
     reference_triaxial,
@@ -279,3 +280,53 @@ def test_package_import_is_jax_free():
             "bayesgran.constitutive.reference; "
             "assert 'jax' not in sys.modules, 'jax imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# --- void ratio at the start of shear -> initial state (issue 13) ---------------------
+
+@pytest.mark.parametrize("theta, p0, e_shear", [(CH, 400.0, 0.30), (CH, 4000.0, 0.25),
+                                                (CA, 4000.0, 0.45), (CA, 52000.0, 0.30)],
+                         ids=["changhe-400", "changhe-4000", "cambria-4000", "cambria-52000"])
+@pytest.mark.parametrize("xp", [np, jnp], ids=["numpy", "jax"])
+def test_initial_void_ratio_inverts_the_forward_isotropic_stage(theta, p0, e_shear, xp):
+    e_init = cm.initial_void_ratio(xp.asarray(e_shear), p0, theta.N, theta.lam, xp)
+    assert float(e_init) > e_shear
+    back = cm.shearing_void_ratio(p0, e_init, theta.N, theta.lam, xp)
+    assert abs(float(back) - e_shear) < 1e-12
+    # the direct power form p_ICL = pr (N/e_c)^(1/lam) - p0, e_init = N p_ICL^-lam
+    p_icl = (theta.N / e_shear) ** (1.0 / theta.lam) - p0
+    np.testing.assert_allclose(float(e_init), theta.N * p_icl ** (-theta.lam), rtol=1e-10)
+
+
+def test_initial_void_ratio_derivatives_match_central_differences():
+    args = np.array([0.30, 400.0, CH.N, CH.lam])        # e_shear, p0, N, lam
+
+    def f(a):
+        return cm.initial_void_ratio(a[0], a[1], a[2], a[3], jnp)
+
+    grad = np.asarray(jax.grad(f)(jnp.asarray(args)))
+    for i in range(4):
+        h = 1e-6 * args[i]
+        up, down = args.copy(), args.copy()
+        up[i] += h
+        down[i] -= h
+        fd = (cm.initial_void_ratio(*up) - cm.initial_void_ratio(*down)) / (2 * h)
+        assert grad[i] == pytest.approx(fd, rel=1e-7), i
+    assert np.all(np.isfinite(grad)) and np.all(grad != 0)
+
+
+def test_initial_void_ratio_above_the_lcl_is_refused_or_nan():
+    e_lcl = cm.lcl_void_ratio(400.0, CH.N, CH.lam)
+    for xp in (np, jnp):
+        assert np.isnan(float(cm.initial_void_ratio(xp.asarray(e_lcl * 1.01), 400.0, CH.N,
+                                                    CH.lam, xp)))
+    # the NaN branch leaves a finite (zero) derivative: no NaN reaches a sampler
+    g = jax.grad(lambda n: jnp.where(jnp.isfinite(cm.initial_void_ratio(0.7, 400.0, n, CH.lam,
+                                                                        jnp)), 1.0, 0.0))(CH.N)
+    assert np.isfinite(float(g))
+    with pytest.raises(DataError, match=r"test 'D400': e_shear = 0\.7 at p0 = 400 kPa is not "
+                                        r"below the LCL there \(e_LCL = 0\.61"):
+        cm.initial_void_ratios(["D100", "D400"], [0.3, 0.7], [100.0, 400.0], CH.N, CH.lam,
+                               "lab.csv")
+    ok = cm.initial_void_ratios(["D100"], [0.3], [100.0], CH.N, CH.lam)
+    assert cm.shearing_void_ratio(100.0, ok, CH.N, CH.lam)[0] == pytest.approx(0.3, abs=1e-12)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +48,7 @@ def test_prior_draws_follow_the_scene_priors(adapter):
 @pytest.mark.slow
 def test_noise_free_simulation_is_the_model_and_noise_has_its_scale(adapter):
     rng = np.random.default_rng(1)
-    clean_tests, clean_iso = adapter.simulate(_truth(), rng)
+    clean_tests, clean_iso, _ = adapter.simulate(_truth(), rng)
     # the shipped curves are the same truth plus 2 % noise: within a few sds of it
     for clean, shipped in zip(clean_tests, adapter.tests):
         assert np.max(np.abs(clean.q_kPa - shipped.q_kPa)) < 0.1 * np.max(np.abs(clean.q_kPa))
@@ -57,7 +58,7 @@ def test_noise_free_simulation_is_the_model_and_noise_has_its_scale(adapter):
     p_icl = cm.icl_pressure(iso.metadata["e_init"], TABLE_8_1["N"], TABLE_8_1["lam"])
     np.testing.assert_allclose(clean_iso[0].e, cm.icl_void_ratio(
         iso.p_kPa, p_icl, TABLE_8_1["N"], TABLE_8_1["lam"]), rtol=1e-12)
-    noisy_tests, noisy_iso = adapter.simulate(
+    noisy_tests, noisy_iso, _ = adapter.simulate(
         _truth(sigma_q=0.05, sigma_eps_v=0.03, sigma_u=0.04, sigma_e=0.01), rng)
     rel = {"q": [], "eps_v": [], "u": []}
     for clean, noisy in zip(clean_tests, noisy_tests):
@@ -111,3 +112,99 @@ def test_one_triaxial_replicate_is_simulated_calibrated_and_written(tmp_path):
     sim = xr.open_dataset(replicate_path(config.out_dir, 0), group="data", engine="netcdf4")
     assert sim["q"].attrs["units"] == "kPa" and sim.sizes["test"] == 1
     sim.close()
+
+
+# --- AR(1) residuals and oedometer tests (issue 13) -------------------------------------
+
+def _ar1_adapter(free=("G0", "H0"), stride=2, oedometer=()):
+    from bayesgran.constitutive import CHANGHE_ROCKFILL, PARAM_NAMES
+    from bayesgran.inference.triaxial_spec import TriaxialSpec
+    from bayesgran.io_triaxial import read_triaxial_csv
+
+    data = Path(__file__).resolve().parents[1] / "data" / "changhe_rockfill_triaxial.csv"
+    test = [t for t in read_triaxial_csv(data) if t.name == "D1200"][0]
+    test = replace(test, axial_strain=test.axial_strain[::stride], q_kPa=test.q_kPa[::stride],
+                   eps_v=test.eps_v[::stride])
+    priors = {"G0": {"dist": "LogNormal", "mu": 5.99, "sigma": 0.2},
+              "H0": {"dist": "LogNormal", "mu": -1.05, "sigma": 0.2},
+              "sigma_q": {"dist": "LogNormal", "mu": -3.91, "sigma": 0.3},
+              "sigma_eps_v": {"dist": "LogNormal", "mu": -3.91, "sigma": 0.3},
+              "ell_q": {"dist": "LogNormal", "mu": -3.5, "sigma": 0.3},
+              "ell_eps_v": {"dist": "LogNormal", "mu": -3.5, "sigma": 0.3}}
+    spec = TriaxialSpec(free=free, fixed={n: getattr(CHANGHE_ROCKFILL, n) for n in PARAM_NAMES
+                                          if n not in free},
+                        priors=priors, residuals="ar1")
+    return TriaxialAdapter(spec, (test,), (), "pymc", "test", tuple(oedometer))
+
+
+def test_ar1_adapter_lists_the_correlation_lengths_and_simulates_ou_residuals():
+    adapter = _ar1_adapter(stride=1)
+    assert adapter.parameters == ("G0", "H0", "sigma_q", "sigma_eps_v", "ell_q", "ell_eps_v")
+    e1 = adapter.tests[0].axial_strain
+    curve = np.sin(30 * e1) + 2.0                          # largest |value| 3.0 at most
+    truth = {"sigma_q": 0.05, "ell_q": 0.03}
+    paths = np.stack([adapter._residual("q", curve, e1, truth, np.random.default_rng(k))
+                      for k in range(4000)])
+    sd = 0.05 * np.max(np.abs(curve))
+    # lag-1 and lag-3 correlations of the OU path at 0.01 steps, and its sd
+    np.testing.assert_allclose(np.std(paths, axis=0), sd, rtol=0.06)
+    for lag in (1, 3):
+        r = np.corrcoef(paths[:, 5], paths[:, 5 + lag])[0, 1]
+        assert r == pytest.approx(np.exp(-(e1[5 + lag] - e1[5]) / 0.03), abs=0.05)
+
+
+def test_oedometer_replicate_keeps_the_anchor_and_follows_the_k0_line():
+    from dataclasses import dataclass, field
+
+    from bayesgran.constitutive import CHANGHE_ROCKFILL as CH
+
+    @dataclass(frozen=True, eq=False)
+    class Oedometer:
+        name: str
+        sigma_v_kPa: np.ndarray
+        axial_strain: np.ndarray
+        e0: float
+        unloading_sigma_v_kPa: np.ndarray = field(default_factory=lambda: np.zeros(0))
+        unloading_axial_strain: np.ndarray = field(default_factory=lambda: np.zeros(0))
+        metadata: dict = field(default_factory=dict)
+        path: str | None = None
+
+        @property
+        def e(self):
+            return self.e0 - (1.0 + self.e0) * (self.axial_strain - self.axial_strain[0])
+
+    sv = np.geomspace(25.0, 3200.0, 8)
+    oed = Oedometer("OED", sv, np.linspace(0.001, 0.05, 8), 0.42)
+    adapter = _ar1_adapter(oedometer=(oed,))
+    assert "sigma_e" in adapter.parameters
+    truth = {**TABLE_8_1, "sigma_e": 0.0}
+    rep = adapter._noisy_oedometer(oed, truth, np.random.default_rng(0))
+    k0 = cm.jaky_k0(CH.M)
+    np.testing.assert_allclose(rep.e, cm.oedometer_void_ratio(sv, 25.0, 0.42, k0, CH.N, CH.lam),
+                               rtol=1e-12)
+    assert rep.e[0] == pytest.approx(0.42, abs=1e-15)
+
+
+@pytest.mark.slow
+def test_ar1_recovery_runs_end_to_end_on_a_tiny_design():
+    """Machinery, not coverage: 2 replicates of a 13-point drained test with G0, H0,
+    the two noise sds and the two correlation lengths free (OU residuals)."""
+    from bayesgran.inference.calibrate import SamplerSettings
+
+    adapter = _ar1_adapter()
+    rng = np.random.default_rng(7)
+    truths = adapter.draw_prior(rng, 2)
+    for k in range(2):
+        truth = {n: float(v[k]) for n, v in truths.items()}
+        data = adapter.simulate(truth, rng)
+        sampler = SamplerSettings(draws=40, tune=40, chains=1, cores=1, progressbar=False,
+                                  random_seed=11 + k)
+        idata = adapter.calibrate(data, sampler)
+        draws = adapter.posterior_draws(idata)
+        assert set(draws) == set(adapter.parameters)
+        assert set(idata.log_likelihood.data_vars) == {"q_obs", "eps_v_obs"}
+        assert idata.log_likelihood["q_obs"].shape[-1] == len(adapter.tests[0])
+        for name in ("G0", "H0"):                    # within the posterior's reach
+            post = draws[name]
+            assert abs(np.log(post.mean() / truth[name])) < 4 * np.log(post).std() + 0.05
+        assert idata.posterior.attrs["simulation_failures_total"] == 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +45,7 @@ def test_programme_pads_and_masks():
     prog = tx.programme([a, b])
     assert prog.mask.tolist() == [[True, True, True, False], [True, True, True, True]]
     assert prog.e1[0].tolist() == [0.01, 0.02, 0.03, 0.03]     # padded with the last strain
-    assert prog.scale_second.tolist() == [0.002, 8.0]           # largest |observed|
+    assert np.isnan(prog.e_shear).all() and prog.e_init.tolist() == [0.6, 0.7]
     assert prog.axial_strain.tolist() == [0.03, 0.05]
     assert prog.drained.tolist() == [True, False]
 
@@ -52,7 +53,7 @@ def test_programme_pads_and_masks():
 def test_programme_refuses_missing_e_init_and_flat_curves():
     e1 = np.array([0.01, 0.02, 0.03])
     no_e = TriaxialTest("A", True, 100.0, e1, np.ones(3), eps_v=np.ones(3))
-    with pytest.raises(DataError, match="has no e_init"):
+    with pytest.raises(DataError, match="gives neither of e_init .* and e_shear"):
         tx.programme([no_e])
     flat = TriaxialTest("F", True, 100.0, e1, np.ones(3), eps_v=np.zeros(3),
                         metadata={"e_init": 0.6})
@@ -332,3 +333,249 @@ def test_start_values_do_not_touch_the_model():
     assert set(fit) == {"N", "lam"}
     from pymc.model.fgraph import fgraph_from_model
     fgraph_from_model(model)                     # what compute_log_likelihood needs
+
+
+# --- issue 13: e_shear, oedometer, noise scale, AR(1) residuals, held-out densities ----
+
+@dataclass(frozen=True, eq=False)
+class Oedometer:
+    """Stand-in of the reader's OedometerTest (e affine in the axial strain)."""
+
+    name: str
+    sigma_v_kPa: np.ndarray
+    axial_strain: np.ndarray
+    e0: float
+    unloading_sigma_v_kPa: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    unloading_axial_strain: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    metadata: dict = field(default_factory=dict)
+    path: str | None = None
+
+    @property
+    def e(self):
+        return self.e0 - (1.0 + self.e0) * (self.axial_strain - self.axial_strain[0])
+
+
+def _oedometer(theta, k0, sigma_v, e0, noise=0.0, unloading=()):
+    e = cm.oedometer_void_ratio(sigma_v, sigma_v[0], e0, k0, theta.N, theta.lam)
+    e = e + noise * np.random.default_rng(11).standard_normal(e.size) * (np.arange(e.size) > 0)
+    strain = 0.002 + (e0 - e) / (1.0 + e0)
+    un_sv = np.asarray(unloading, dtype=float)
+    un_strain = strain[-1] - 0.001 * np.arange(1, un_sv.size + 1)
+    return Oedometer("OED1", sigma_v, strain, e0, un_sv, un_strain)
+
+
+def _drained(name="D1", e1=None, **metadata):
+    e1 = np.linspace(0.01, 0.1, 10) if e1 is None else e1
+    return TriaxialTest(name, True, 400.0, e1, 100.0 * np.sqrt(e1), eps_v=0.01 * e1,
+                        metadata=metadata)
+
+
+def _ch_spec(free, **kw):
+    fixed = {n: getattr(CHANGHE_ROCKFILL, n) for n in PARAM_NAMES if n not in free}
+    return tx.TriaxialSpec(free=free, fixed=fixed, rtol=1e-8, atol=1e-10, **kw)
+
+
+def test_programme_takes_e_shear_and_refuses_both_or_repeated_strains():
+    prog = tx.programme([_drained("A", e_init=0.35), _drained("B", e_shear=0.3)])
+    assert prog.from_shear.tolist() == [False, True]
+    np.testing.assert_array_equal(prog.e_given, [0.35, 0.3])
+    assert np.isnan(prog.e_init[1]) and np.isnan(prog.e_shear[0])
+    with pytest.raises(DataError, match="gives both of e_init"):
+        tx.programme([_drained(e_init=0.35, e_shear=0.3)])
+    e1 = np.array([0.01, 0.02, 0.02, 0.03])
+    with pytest.raises(DataError, match=r"does not increase at 0\.02 \(2 %, point 3.*"
+                                        "merge_repeated"):
+        tx.programme([_drained(e1=e1, e_init=0.35)])
+
+
+@pytest.mark.slow
+def test_e_shear_test_simulates_as_its_inverted_e_init_and_fails_above_the_lcl():
+    import jax
+
+    spec = _ch_spec(("N", "lam", "G0"))
+    x = np.array([CHANGHE_ROCKFILL.G0, CHANGHE_ROCKFILL.lam, CHANGHE_ROCKFILL.N])
+    e_init = cm.initial_void_ratio(0.3, 400.0, CHANGHE_ROCKFILL.N, CHANGHE_ROCKFILL.lam)
+    y_shear, st = jax.jit(tx.make_forward(tx.programme([_drained(e_shear=0.3)]), spec))(x)
+    y_init, _ = jax.jit(tx.make_forward(tx.programme([_drained(e_init=e_init)]), spec))(x)
+    assert int(st[0]) == 0
+    np.testing.assert_allclose(np.asarray(y_shear), np.asarray(y_init), rtol=1e-10, atol=1e-12)
+    # 0.6 is below the LCL at 400 kPa (0.6185) for the table's N, above it for N = 1.9
+    prog = tx.programme([_drained(e_shear=0.6)])
+    sim = jax.jit(tx.make_simulator(prog, spec))
+    assert int(jax.jit(tx.make_forward(prog, spec))(x)[1][0]) == 0
+    low_n = np.array([x[0], x[1], 1.9])
+    y, failed, jac = sim(low_n)
+    assert float(failed) == 1 and int(jax.jit(tx.make_forward(prog, spec))(low_n)[1][0]) == 3
+    assert np.all(np.isfinite(np.asarray(y))) and np.all(np.asarray(jac) == 0)
+    # with N and lam fixed it is a data error naming the test
+    with pytest.raises(DataError, match="test 'D1': e_shear = 0.7 at p0 = 400 kPa"):
+        tx.build_triaxial_model(tx.programme([_drained(e_shear=0.7)]), _ch_spec(("G0",)))
+
+
+def test_spec_refuses_unknown_residuals_and_k0():
+    with pytest.raises(SceneError, match=r"triaxial.residuals.*\['iid', 'ar1'\]"):
+        _ch_spec(("G0",), residuals="gp").check()
+    with pytest.raises(SceneError, match="triaxial.k0"):
+        _ch_spec(("G0",), k0=1.5).check()
+    with pytest.raises(SceneError, match="not free"):
+        _ch_spec(("G0",), priors={"ell_q": {"dist": "LogNormal", "mu": 0, "sigma": 1}}).check()
+    _ch_spec(("G0",), residuals="ar1", k0=0.45,
+             priors={"ell_q": {"dist": "LogNormal", "mu": 0, "sigma": 1}}).check()
+    assert _ch_spec(("G0",)).k0_label == "jaky"
+
+
+def _pointwise(model, name):
+    fn = model.compile_fn(model.logp(vars=[model[name]], sum=False)[0],
+                          inputs=model.value_vars, on_unused_input="ignore")
+    return fn
+
+
+def test_oedometer_term_is_the_k0_line_without_its_anchor():
+    from scipy import stats
+
+    sv = np.array([25.0, 50.0, 100.0, 200.0, 400.0, 800.0])
+    k0 = 0.42
+    oed = _oedometer(CHANGHE_ROCKFILL, k0, sv, 0.40, noise=0.002, unloading=(400.0, 100.0))
+    prog = tx.programme([_drained(e_init=0.35)], oedometer=[oed])
+    assert prog.oed_mask.sum() == 6 and prog.oed_unload_mask.sum() == 2
+    # the unloading void ratios continue the strain-to-e map of the loading branch
+    np.testing.assert_allclose(prog.oed_unload_e[0], oed.e0 - (1 + oed.e0) * (
+        oed.unloading_axial_strain - oed.axial_strain[0]), rtol=1e-12)
+    for spec_k0, expected_k0 in ((k0, k0), (None, cm.jaky_k0(CHANGHE_ROCKFILL.M))):
+        model = tx.build_triaxial_model(prog, _ch_spec(("lam", "N"), k0=spec_k0))
+        point = model.initial_point()
+        lam, N = np.exp(point["lam_log__"]), np.exp(point["N_log__"])
+        sigma_e = np.exp(point["sigma_e_log__"])
+        e_model = cm.oedometer_void_ratio(sv[1:], sv[0], 0.40, expected_k0, N, lam)
+        terms = _pointwise(model, "e_oed_obs")(point)
+        np.testing.assert_allclose(terms, stats.norm.logpdf(oed.e[1:], e_model, sigma_e),
+                                   rtol=1e-10)
+
+
+@pytest.mark.slow
+def test_oedometer_alone_starts_and_informs_n_and_lambda():
+    import xarray as xr
+
+    from bayesgran._arviz import az
+
+    sv = np.geomspace(20.0, 6400.0, 12)
+    k0 = cm.jaky_k0(CHANGHE_ROCKFILL.M)
+    oed = _oedometer(CHANGHE_ROCKFILL, k0, sv, 0.40)
+    prog = tx.programme([_drained(e_init=0.35)], oedometer=[oed])
+    spec = _ch_spec(("lam", "N"))
+    fit = tx.isotropic_fit(prog, spec)
+    assert fit["N"] == pytest.approx(CHANGHE_ROCKFILL.N, rel=1e-5)
+    assert fit["lam"] == pytest.approx(CHANGHE_ROCKFILL.lam, rel=1e-5)
+    rng = np.random.default_rng(0)
+
+    def ds(spread):
+        data = {n: (("chain", "draw"), getattr(CHANGHE_ROCKFILL, n)
+                    * np.exp(spread * rng.standard_normal((1, 200)))) for n in ("lam", "N")}
+        data.update({s: (("chain", "draw"), np.full((1, 200), v)) for s, v in
+                     (("sigma_q", 0.02), ("sigma_eps_v", 0.02), ("sigma_e", 0.002))})
+        return xr.Dataset(data)
+
+    r = tx.identification(az.InferenceData(posterior=ds(0.01), prior=ds(1.0)), prog, spec)
+    assert "oedometer" in r["groups"] and "isotropic" not in r["groups"]
+    oed_row = dict(zip(r["parameters"], r["contraction"][r["groups"].index("oedometer")]))
+    assert oed_row["lam"] > 0.5 and oed_row["N"] > 0.5
+
+
+@pytest.mark.slow
+def test_noise_scale_is_the_largest_model_value_and_ar1_terms_are_the_joint_density():
+    import jax
+    from scipy import stats
+
+    test = _small_programme_tests(("D1200",))[0]
+    prog = tx.programme([test])
+    for residuals in ("iid", "ar1"):
+        spec = _spec(free=("G0", "H0"), residuals=residuals)
+        model = tx.build_triaxial_model(prog, spec)
+        point = model.initial_point()
+        x = np.exp([point["G0_log__"], point["H0_log__"]])
+        y = np.asarray(jax.jit(tx.make_forward(prog, spec))(x)[0])
+        n = len(test)
+        for channel, row, obs in (("q", 0, test.q_kPa), ("eps_v", 1, test.eps_v)):
+            sd = np.exp(point[f"{tx.NOISE[channel]}_log__"]) * np.max(np.abs(y[row, 0, :n]))
+            terms = _pointwise(model, f"{channel}_obs")(point)
+            r = obs - y[row, 0, :n]
+            if residuals == "iid":
+                np.testing.assert_allclose(terms, stats.norm.logpdf(r, 0, sd), rtol=1e-10)
+                continue
+            ell = np.exp(point[f"{tx.CORRELATION[channel]}_log__"])
+            e1 = test.axial_strain
+            cov = sd**2 * np.exp(-np.abs(e1[:, None] - e1[None, :]) / ell)
+            assert terms.shape == (n,)
+            assert terms.sum() == pytest.approx(stats.multivariate_normal.logpdf(r, cov=cov),
+                                                abs=1e-9)
+
+
+@pytest.mark.slow
+def test_ar1_model_gradient_matches_finite_differences():
+    prog = _small_programme(names=("D1200", "U1200"), iso=False)
+    model = tx.build_triaxial_model(prog, _spec(free=("G0", "H0"), residuals="ar1"))
+    logp, dlogp = model.compile_logp(), model.compile_dlogp()
+    point = model.initial_point()
+    grad = dlogp(point)
+    for i, v in enumerate(model.value_vars):
+        up, down = dict(point), dict(point)
+        up[v.name] = point[v.name] + 1e-6
+        down[v.name] = point[v.name] - 1e-6
+        fd = (logp(up) - logp(down)) / 2e-6
+        assert grad[i] == pytest.approx(fd, rel=1e-4, abs=1e-3), v.name
+    assert {"ell_q", "ell_eps_v", "ell_u"} <= set(model.named_vars)
+
+
+def _fake_posterior(spec, draws):
+    import xarray as xr
+
+    from bayesgran._arviz import az
+
+    return az.InferenceData(posterior=xr.Dataset(
+        {k: (("chain", "draw"), np.asarray(v, dtype=float)[None]) for k, v in draws.items()}))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("residuals", ["iid", "ar1"])
+def test_held_out_log_density_and_points_match_a_direct_computation(residuals):
+    import jax
+    from scipy import stats
+
+    tests = _small_programme_tests(("D1200", "U1200"))
+    tests = [replace(t, axial_strain=t.axial_strain[:8], q_kPa=t.q_kPa[:8],
+                     eps_v=None if t.eps_v is None else t.eps_v[:8],
+                     u_kPa=None if t.u_kPa is None else t.u_kPa[:8]) for t in tests]
+    tests[1] = replace(tests[1], axial_strain=tests[1].axial_strain[:6], q_kPa=tests[1].q_kPa[:6],
+                       u_kPa=tests[1].u_kPa[:6])
+    prog = tx.programme(tests)
+    spec = _spec(free=("G0", "H0"), residuals=residuals)
+    draws = {"G0": [380.0, 400.0, 420.0], "H0": [0.33, 0.35, 0.37],
+             "sigma_q": [0.02, 0.03, 0.025], "sigma_eps_v": [0.02, 0.04, 0.03],
+             "sigma_u": [0.05, 0.02, 0.03], "ell_q": [0.01, 0.02, 0.05],
+             "ell_eps_v": [0.03, 0.01, 0.02], "ell_u": [0.02, 0.02, 0.004]}
+    idata = _fake_posterior(spec, draws)
+    dens = tx.test_log_density(idata, prog, spec, n_draws=3)
+    assert dens.shape == (3, 2)
+    forward = jax.jit(tx.make_forward(prog, spec))
+    for s in range(3):
+        y = np.asarray(forward(np.array([draws["G0"][s], draws["H0"][s]]))[0])
+        for t, test in enumerate(tests):
+            n, e1 = len(test), test.axial_strain
+            expected = 0.0
+            for row, obs, (sig, ell) in ((0, test.q_kPa, ("sigma_q", "ell_q")),
+                                         (1, test.eps_v if test.drained else test.u_kPa,
+                                          ("sigma_eps_v", "ell_eps_v") if test.drained
+                                          else ("sigma_u", "ell_u"))):
+                sd = draws[sig][s] * np.max(np.abs(y[row, t, :n]))
+                corr = (np.exp(-np.abs(e1[:, None] - e1[None, :]) / draws[ell][s])
+                        if residuals == "ar1" else np.eye(n))
+                expected += stats.multivariate_normal.logpdf(obs - y[row, t, :n],
+                                                             cov=sd**2 * corr)
+            assert dens[s, t] == pytest.approx(expected, abs=1e-8)
+    pts = tx.predict_at_points(idata, prog, spec, n_draws=3, seed=2)
+    assert pts["q"].dims == ("sample", "test", "point")
+    assert np.isnan(pts["q_rep"].values[:, 1, 6:]).all()
+    for s in range(3):
+        y = np.asarray(forward(np.array([draws["G0"][s], draws["H0"][s]]))[0])
+        np.testing.assert_allclose(pts["q"].values[s, 0], y[0, 0], rtol=1e-12)
+        assert pts["scale_q"].values[s, 1] == pytest.approx(np.max(np.abs(y[0, 1, :6])))

@@ -27,6 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..errors import DataError
 from ..evolution.laws import b_lambda_from_work
 
 __all__ = [
@@ -49,11 +50,17 @@ __all__ = [
     "flow_direction",
     "icl_pressure",
     "icl_void_ratio",
+    "initial_void_ratio",
+    "initial_void_ratios",
+    "jaky_k0",
+    "k0_mean_stress",
+    "lcl_margin",
     "isotropic_plastic_work",
     "lcl_void_ratio",
     "loading_direction",
     "log_rcl_void_ratio",
     "material_state",
+    "oedometer_void_ratio",
     "plastic_modulus",
     "plastic_modulus_times_eta",
     "rcl_void_ratio",
@@ -124,6 +131,82 @@ def icl_pressure(e_init, N, lam, xp=np):
 def icl_void_ratio(p, p_icl, N, lam, xp=np):
     """ICL (T8.4): ``ln e = ln N - lambda ln((p + p_ICL)/pr)``."""
     return xp.exp(xp.log(N) - lam * xp.log((p + p_icl) / PR))
+
+
+def lcl_margin(e_shear, p0, N, lam, xp=np):
+    """``z = ln(e_LCL(p0) / e_shear) / lambda`` (-): > 0 where the ICL through (p0, e_shear)
+    exists, i.e. the void ratio lies below the LCL (T8.3) at p0.
+
+    ``exp(-z) = p0 / (p0 + p_ICL)`` on that ICL.
+    """
+    return ((xp.log(N) - xp.log(e_shear)) / lam) - xp.log(p0 / PR)
+
+
+def initial_void_ratio(e_shear, p0, N, lam, xp=np):
+    """e_init (at p = 0) of the ICL (T8.4) through ``(p0, e_shear)``; NaN where none exists.
+
+    The inverse of :func:`shearing_void_ratio` in e_init: on the ICL
+    ``p_ICL = pr (N/e_shear)^(1/lambda) - p0`` and ``e_init = N (p_ICL/pr)^(-lambda)``,
+    which is ``ln e_init = ln e_shear - lambda ln(1 - exp(-z))`` with z of
+    :func:`lcl_margin` (``1 - exp(-z) = p_ICL / (p0 + p_ICL)``, formed by ``-expm1``, so
+    no difference of large powers is taken). Impossible where ``e_shear`` is on or above
+    the LCL at p0 (``z <= 0``, ``p_ICL <= 0``): NaN there, computed on a safe argument,
+    so the derivative of the selected branch stays finite under every namespace (JAX
+    callers flag the NaN as a failed simulation; NumPy callers with known N and lam use
+    :func:`initial_void_ratios`, which raises). p0 in kPa, void ratios (-).
+    """
+    z = lcl_margin(e_shear, p0, N, lam, xp)
+    possible = z > 0.0
+    z_safe = xp.where(possible, z, 1.0)
+    log_e_init = xp.log(e_shear) - lam * xp.log(-xp.expm1(-z_safe))
+    return xp.where(possible, xp.exp(log_e_init), np.nan)
+
+
+def initial_void_ratios(names, e_shear, p0, N, lam, path=None) -> np.ndarray:
+    """NumPy :func:`initial_void_ratio` of named tests at known N and lam.
+
+    Raises :class:`~bayesgran.errors.DataError` naming every test whose ``e_shear``
+    is on or above the LCL at its p0 (no ICL passes through it), with the LCL value.
+    """
+    e_shear, p0 = np.asarray(e_shear, dtype=float), np.asarray(p0, dtype=float)
+    z = lcl_margin(e_shear, p0, N, lam)
+    bad = [f"test '{n}': e_shear = {e:g} at p0 = {p:g} kPa is not below the LCL there "
+           f"(e_LCL = {lcl_void_ratio(p, N, lam):.6g})"
+           for n, e, p, zi in zip(names, e_shear, p0, z) if not zi > 0.0]
+    if bad:
+        raise DataError("; ".join(bad) + f" with N = {N:g}, lambda = {lam:g}: no isotropic "
+                        "compression line of the model reaches that state; check the void "
+                        "ratio (is it e at the start of shear?) or the compression line",
+                        path, column="e_shear")
+    return initial_void_ratio(e_shear, p0, N, lam)
+
+
+def jaky_k0(M, xp=np):
+    """Jaky's ``K0 = 1 - sin phi_cs`` with ``sin phi_cs = 3M/(6 + M)`` (the inverse of
+    :func:`critical_stress_ratio`, M in triaxial compression); K0 (-)."""
+    return 1.0 - 3.0 * M / (6.0 + M)
+
+
+def k0_mean_stress(sigma_v, k0):
+    """Mean stress of a K0 (1D) state, ``p = sigma_v (1 + 2 K0)/3`` (kPa)."""
+    return sigma_v * (1.0 + 2.0 * k0) / 3.0
+
+
+def oedometer_void_ratio(sigma_v, sigma_v_anchor, e_anchor, k0, N, lam, xp=np):
+    """Void ratio on the loading branch of an oedometer test (1D, K0), kPa stresses.
+
+    The branch follows the ICL (T8.4) in mean stress ``p = sigma_v (1 + 2 K0)/3``
+    (:func:`k0_mean_stress`), anchored at ``(sigma_v_anchor, e_anchor)``: the ICL of
+    e_init = :func:`initial_void_ratio` of the anchor, ``e = N ((p + p_ICL)/pr)^-lambda``
+    with ``p_ICL = pr (N/e_anchor)^(1/lambda) - p_anchor``. Written as
+    ``ln e = ln e_anchor - lambda log1p((p - p_anchor)/pr (e_anchor/N)^(1/lambda))``,
+    which forms no e_init and stays finite (and differentiable) for ``p >= p_anchor``
+    even where the anchor is above the LCL (``p_ICL <= 0``, no e_init): a caller flags
+    that case with :func:`lcl_margin` of the anchor.
+    """
+    dp = k0_mean_stress(sigma_v, k0) - k0_mean_stress(sigma_v_anchor, k0)
+    ratio = xp.exp((xp.log(e_anchor) - xp.log(N)) / lam)
+    return xp.exp(xp.log(e_anchor) - lam * xp.log1p(dp / PR * ratio))
 
 
 def csl_void_ratio(p, gamma, p_csl, lam, xp=np):

@@ -114,6 +114,9 @@ CONSTITUTIVE_PRIORS = {
     "sigma_eps_v": {"dist": "HalfNormal", "sigma": 0.05},
     "sigma_u": {"dist": "HalfNormal", "sigma": 0.05},
     "sigma_e": {"dist": "HalfNormal", "sigma": 0.01},
+    "ell_q": {"dist": "LogNormal", "mu": math.log(0.02), "sigma": 1.0},
+    "ell_eps_v": {"dist": "LogNormal", "mu": math.log(0.02), "sigma": 1.0},
+    "ell_u": {"dist": "LogNormal", "mu": math.log(0.02), "sigma": 1.0},
 }
 """Default priors of the 12 constitutive parameters (table 8.1 names) and the noise.
 
@@ -136,11 +139,23 @@ m           LogNormal(ln 0.5, 0.8)                 > 0; 0.10 - 2.4
 d0          LogNormal(ln 1.5, 0.7)                 > 0; 0.38 - 5.9
 n           LogNormal(0, 0.7)                      > 0; 0.25 - 3.9
 H0          LogNormal(ln 0.4, 0.8)                 > 0; 0.08 - 1.9
-sigma_q     HalfNormal(0.05)                       noise sd / the test's peak |q|
-sigma_eps_v HalfNormal(0.05)                       noise sd / the test's peak |eps_v|
-sigma_u     HalfNormal(0.05)                       noise sd / the test's peak |u|
+sigma_q     HalfNormal(0.05)                       noise sd / the test's largest |model q|
+sigma_eps_v HalfNormal(0.05)                       noise sd / its largest |model eps_v|
+sigma_u     HalfNormal(0.05)                       noise sd / its largest |model u|
 sigma_e     HalfNormal(0.01)                       noise sd of void ratio (absolute)
+ell_q       LogNormal(ln 0.02, 1.0)                > 0; 0.0028 - 0.14 (axial strain, fraction)
+ell_eps_v   LogNormal(ln 0.02, 1.0)                as ell_q
+ell_u       LogNormal(ln 0.02, 1.0)                as ell_q
 ==========  =====================================  ===========================================
+
+``sigma_*`` are relative to the test's largest |model value| over its recorded points.
+``ell_*`` are the correlation lengths of the ``"ar1"`` residuals (one per channel,
+shared by the tests). Their prior is centred on 2 % axial strain, the scale of the
+systematic misfits seen on lab curves (a peak 1-2 % too early, a dilation onset
+shifted by as much), and its 95 % band runs from 0.3 %, about one point spacing of a
+dense lab record (below it the residuals are effectively independent), to 14 %, half
+of a long test (above it a residual is one offset of the whole curve, which the sd
+then absorbs).
 """
 
 

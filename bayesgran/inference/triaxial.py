@@ -1,7 +1,8 @@
-"""Bayesian calibration of the ch. 8 constitutive model on triaxial and isotropic tests.
+"""Bayesian calibration of the ch. 8 constitutive model on triaxial, isotropic and
+oedometer tests.
 
 Model. A programme of strain-controlled triaxial tests (drained and undrained, each
-with its p0 and e_init) is integrated in one ``vmap`` call by the adaptive
+with its p0 and e_init or e_shear) is integrated in one ``vmap`` call by the adaptive
 Dormand-Prince 5(4) scheme (:mod:`bayesgran.constitutive.adaptive`, default rtol
 1e-6, atol 1e-9: its error against the Radau reference is ~1e-6 in q, 1-2 orders
 below the noise of any laboratory curve, at ~1/10 of the work of the fixed-step RK2
@@ -9,18 +10,61 @@ of the same accuracy), output at the recorded axial strains. Isotropic compressi
 tests enter through the ICL (T8.4) in closed form: ``e(p) = N / ((p + p_ICL)/pr)^lam``
 with ``p_ICL = pr (N / e_init)^(1/lam)``.
 
-Noise model (documented, and matched by ``data/make_triaxial.py``): every recorded
-point is the model value plus independent Gaussian noise,
+Initial state. A test gives e_init (void ratio at p = 0, before isotropic compression)
+or e_shear (at the start of shear, after consolidation to p0: what labs report). For
+the latter e_init is the ICL through (p0, e_shear) at the sampled N and lam
+(:func:`~bayesgran.constitutive.model.initial_void_ratio`), inside the JAX simulation;
+where e_shear lies on or above the LCL at p0 no ICL passes through it: the simulation
+of that draw fails (status 3, -inf, counted); with N and lam fixed it is a data error.
 
-* q (kPa): sd ``sigma_q * s_q``, with ``s_q`` the test's largest observed |q|;
-* eps_v (drained tests): sd ``sigma_eps_v * s_v``, ``s_v`` its largest observed |eps_v|;
-* u (undrained tests): sd ``sigma_u * s_u``, ``s_u`` its largest observed |u|;
-* e (isotropic tests): sd ``sigma_e`` (absolute).
+Oedometer tests (1D, K0). Under a constant stress ratio eta the model's yield surface
+``f = q - eta p`` moves with the stress: the loading index ``n_f . dsigma`` is 0 and
+the shear mechanism gives no plastic strain, so 1D compression (eta constant at
+``3 (1 - K0)/(1 + 2 K0)``) has no plastic volume change except through the
+compression line. The loading branch is therefore taken on the ICL in mean stress
+``p = sigma_v (1 + 2 K0)/3`` (:func:`~bayesgran.constitutive.model.oedometer_void_ratio`),
+assuming the compression line in p does not depend on eta (elastic compression, as on
+the ICL, neglected). K0: Jaky's ``1 - sin phi_cs``, ``sin phi_cs = 3M/(6 + M)`` from
+the model's M (so the term depends on M as well), or ``TriaxialSpec.k0`` fixed. The
+line is anchored at the first loading point (e_init from e0 at p(sigma_v,first) by
+the same inversion; an anchor on or above the LCL gives -inf through the
+``oedometer_above_lcl`` potential): the anchor is exact by construction and left out
+of the likelihood, the other loading points enter ``e_oed_obs`` with sd ``sigma_e``.
+Unloading points are left out by rule: the model has no unloading law for the
+compression lines (they are kept in ``constant_data`` for the report).
 
-So one relative noise level per channel serves tests from 400 kPa to 70 MPa. The
-points of one curve are treated as independent given the model (a lab curve's
-residuals are correlated; the intervals are then somewhat too narrow, which the
-recovery study measures). ``log_likelihood`` holds one term per recorded point.
+Noise model (matched by ``data/make_triaxial.py`` and :mod:`bayesgran.study.triaxial`):
+
+* q (kPa): sd ``sigma_q * s_q``, with ``s_q`` the largest |model q| of the test over
+  its recorded points (:func:`channel_scales`, floored at :data:`SCALE_FLOOR`);
+* eps_v (drained tests): sd ``sigma_eps_v * s_v``, ``s_v`` its largest |model eps_v|;
+* u (undrained tests): sd ``sigma_u * s_u``, ``s_u`` its largest |model u|;
+* e (isotropic and oedometer tests): sd ``sigma_e`` (absolute).
+
+So one relative noise level per channel serves tests from 50 kPa to 70 MPa. The scale
+is a function of the parameters (a proper density; piecewise differentiable), not of
+the observations (the largest |observed| value sits above the curve's peak by about
+one noise sd, which biased the sds low). Residuals (``TriaxialSpec.residuals``):
+
+* ``"iid"``: the points of a curve are independent given the model;
+* ``"ar1"``: per test and channel the residual is a stationary Ornstein-Uhlenbeck
+  process in the axial strain, ``corr = exp(-|de1| / ell)``, one correlation length
+  per channel shared by the tests (``ell_q``, ``ell_eps_v``, ``ell_u``). It is a
+  Gaussian process with the exponential kernel, a Kennedy-O'Hagan discrepancy whose
+  likelihood is exact and O(n): Markov, so a test's density factorises into one
+  conditional term per point (:mod:`bayesgran.inference.residuals`), uneven strain
+  steps need nothing special, and dense records stop narrowing the intervals once
+  the points are closer than ell. A low-rank GP would need a rank and a basis (and
+  their sensitivity study) and gives an approximate density. The terms are written
+  as ``pm.Normal`` observations of the conditional ``N(model + phi r_prev, sd^2
+  (1 - phi^2))``, r_prev the observed residual at the previous point (data), so
+  ``log_likelihood`` holds the exact factorisation under the usual names and a LOO
+  grouped by test sums them. (PyMC's own posterior predictive of these nodes would
+  condition on the observed neighbours: replicated curves come from
+  :func:`predict_paths` / :func:`predict_at_points`, which draw OU paths.)
+
+``log_likelihood`` holds one term per recorded point: ``q_obs``, ``eps_v_obs``,
+``u_obs``, ``e_obs`` (isotropic) and ``e_oed_obs`` (oedometer).
 
 Gradients. The adaptive loop is differentiable in forward mode only, so one call
 returns the outputs and their Jacobian with respect to the free parameters
@@ -30,8 +74,8 @@ so the simulation runs once per logp-and-gradient evaluation) and, for the JAX
 samplers, as a ``jax.custom_vjp`` function of the same JAX code.
 
 Failures. A simulation whose status is not 0 (step limit, non-finite state or p <= 0,
-e.g. liquefaction) or whose Jacobian is not finite gives a log-likelihood of -inf
-through the ``simulation_failed`` potential; its outputs are the frozen finite state
+e.g. liquefaction; 3: an impossible initial state) or whose Jacobian is not finite
+gives a log-likelihood of -inf through the ``simulation_failed`` potential; its outputs are the frozen finite state
 and its Jacobian is set to 0, so no NaN reaches the sampler. With the PyMC sampler
 every draw counts the failed simulations of its trajectory in ``sample_stats``
 (``simulation_failures``, next to ``simulations``); with the JAX samplers the total
@@ -64,47 +108,87 @@ from ..constitutive.adaptive import simulate_programme_adaptive
 from ..errors import DataError, SceneError, SimulationError
 from ..interrupt import stop_sampling
 from .priors import CONSTITUTIVE_PRIORS, make_prior
-from .triaxial_spec import NOISE, NUTS_SAMPLERS, TriaxialSpec
+from .residuals import ar1_conditional, ar1_log_terms, ou_path, previous_points
+from .triaxial_spec import CORRELATION, NOISE, NUTS_SAMPLERS, TriaxialSpec
 
-__all__ = ["NOISE", "NUTS_SAMPLERS", "CountingNUTS", "Programme", "ProgrammeOp", "TriaxialSpec",
-           "add_triaxial_results", "build_triaxial_model", "calibrate_triaxial", "contraction",
-           "failure_counts", "fisher_groups", "identification", "isotropic_fit",
+__all__ = ["CORRELATION", "NOISE", "NUTS_SAMPLERS", "SCALE_FLOOR", "CountingNUTS", "Programme",
+           "ProgrammeOp", "TriaxialSpec", "add_triaxial_results", "build_triaxial_model",
+           "calibrate_triaxial", "channel_scales", "contraction", "failure_counts",
+           "fisher_groups", "identification", "initial_void_ratios", "isotropic_fit",
            "laplace_covariance", "laplace_start", "make_forward", "make_simulator",
-           "predict_paths", "posterior_mean", "programme", "read_truth", "sample_triaxial",
-           "triaxial_block", "triaxial_coords"]
+           "oedometer_k0", "predict_at_points", "predict_paths", "posterior_mean", "programme",
+           "read_truth", "sample_triaxial", "test_log_density", "triaxial_block",
+           "triaxial_coords"]
 
 @dataclass(frozen=True, eq=False)
 class Programme:
     """A test programme as padded arrays (tests x points); ``mask`` marks real points.
 
-    p0 (kPa), e_init, drained, axial_strain (final e1 of each test), e1 (recorded axial
-    strains, padded with the last one), q (kPa), second (eps_v of drained tests, u in
-    kPa of undrained ones), scale_q / scale_second (largest observed magnitudes), and
-    the isotropic tests: iso_e_init, iso_p (kPa), iso_e, iso_mask.
+    p0 (kPa); e_init (void ratio at p = 0, NaN where the test gave e_shear) and
+    e_shear (at the start of shear, NaN where it gave e_init); drained, axial_strain
+    (final e1 of each test), e1 (recorded axial strains, padded with the last one),
+    q (kPa), second (eps_v of drained tests, u in kPa of undrained ones); the
+    isotropic tests: iso_e_init, iso_p (kPa), iso_e, iso_mask; the oedometer tests:
+    oed_sigma_v (kPa) and oed_e of the loading branch (the first point, the anchor,
+    included), oed_mask, and the unloading branch oed_unload_sigma_v, oed_unload_e,
+    oed_unload_mask (kept for the report, not in the likelihood).
     """
 
     names: tuple[str, ...]
     p0: np.ndarray
     e_init: np.ndarray
+    e_shear: np.ndarray
     drained: np.ndarray
     axial_strain: np.ndarray
     e1: np.ndarray
     mask: np.ndarray
     q: np.ndarray
     second: np.ndarray
-    scale_q: np.ndarray
-    scale_second: np.ndarray
     iso_names: tuple[str, ...] = ()
     iso_e_init: np.ndarray = field(default_factory=lambda: np.zeros(0))
     iso_p: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     iso_e: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     iso_mask: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+    oed_names: tuple[str, ...] = ()
+    oed_sigma_v: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    oed_e: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    oed_mask: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+    oed_unload_sigma_v: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    oed_unload_e: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    oed_unload_mask: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+
+    @property
+    def from_shear(self) -> np.ndarray:
+        """True for the tests whose initial state is given by e_shear."""
+        return np.isfinite(self.e_shear)
+
+    @property
+    def e_given(self) -> np.ndarray:
+        """The void ratio each test gave: e_shear where given, else e_init (finite)."""
+        return np.where(self.from_shear, self.e_shear, self.e_init)
 
     def iso_points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The isotropic points flattened: p (kPa), observed e, and each point's e_init."""
         m = self.iso_mask
         return (self.iso_p[m], self.iso_e[m],
                 np.broadcast_to(self.iso_e_init[:, None], m.shape)[m])
+
+    def oed_points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The oedometer loading points after each anchor, flattened: sigma_v (kPa),
+        observed e, and each point's anchor sigma_v (kPa) and e."""
+        m = self.oed_mask.copy()
+        m[:, :1] = False
+        anchor_sv = np.broadcast_to(self.oed_sigma_v[:, :1], m.shape)
+        anchor_e = np.broadcast_to(self.oed_e[:, :1], m.shape)
+        return self.oed_sigma_v[m], self.oed_e[m], anchor_sv[m], anchor_e[m]
+
+    def steps(self, select: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Strain step to the previous point of its test and first-point flags of the
+        points ``select`` (a tests x points mask), flattened in test order."""
+        d_e1 = np.diff(self.e1, axis=1, prepend=self.e1[:, :1])
+        first = np.zeros(self.e1.shape, bool)
+        first[:, 0] = True
+        return d_e1[select], first[select]
 
 
 def _pad(rows: Sequence[np.ndarray], width: int, fill_last: bool) -> np.ndarray:
@@ -113,6 +197,16 @@ def _pad(rows: Sequence[np.ndarray], width: int, fill_last: bool) -> np.ndarray:
         out[i, :r.size] = r
         out[i, r.size:] = r[-1] if fill_last else 0.0
     return out
+
+
+def _padded_block(rows: Sequence[np.ndarray]):
+    """(values padded with the last one, zeros-padded values, mask) of ragged rows."""
+    width = max((len(r) for r in rows), default=0)
+    if not rows:
+        return np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0), bool)
+    ones = [np.ones(len(r)) for r in rows]
+    return (_pad(rows, width, True), _pad(rows, width, False),
+            _pad(ones, width, False).astype(bool))
 
 
 def _e_init(test, kind: str) -> float:
@@ -124,37 +218,94 @@ def _e_init(test, kind: str) -> float:
     return float(e0)
 
 
-def programme(tests, isotropic=()) -> Programme:
-    """Pack :class:`~bayesgran.io_triaxial.TriaxialTest` s (and isotropic tests)."""
+def _initial_state(test) -> tuple[float, float]:
+    """(e_init, e_shear) of a triaxial test, NaN for the one it did not give."""
+    e_init, e_shear = test.metadata.get("e_init"), test.metadata.get("e_shear")
+    if (e_init is None) == (e_shear is None):
+        has = "both" if e_init is not None else "neither"
+        raise DataError(f"triaxial test '{test.name}' gives {has} of e_init (the void ratio "
+                        "before isotropic compression, at p = 0) and e_shear (the void "
+                        "ratio at the start of shear, after consolidation to p0): give "
+                        "exactly one", test.path)
+    return (np.nan, float(e_shear)) if e_init is None else (float(e_init), np.nan)
+
+
+def _check_strain_steps(test) -> None:
+    steps = np.diff(test.axial_strain)
+    bad = np.nonzero(~(steps > 0))[0]
+    if bad.size:
+        e = float(test.axial_strain[bad[0] + 1])
+        raise DataError(f"test '{test.name}': the axial strain does not increase at "
+                        f"{e:.6g} ({100 * e:.6g} %, point {bad[0] + 2} of the test, "
+                        f"{bad.size} such point(s)): the curves' residual model needs "
+                        "strictly increasing strains; the reader's merge_repeated cleaning "
+                        "option merges repeated readings", test.path, column="axial_strain")
+
+
+def _oedometer_rows(test):
+    """(sigma_v, e) of the loading and unloading branches of an oedometer test.
+
+    The unloading void ratios continue the loading branch's strain-to-e map, which is
+    affine in the axial strain (1D: d e = -(1 + e) d eps_v, eps_v = eps_a), fitted
+    exactly through the first and last loading points of ``test.e``.
+    """
+    sv, eps, e = (np.asarray(a, dtype=float) for a in
+                  (test.sigma_v_kPa, test.axial_strain, test.e))
+    if sv.size < 2 or not np.all(np.diff(sv) > 0):
+        raise DataError(f"oedometer test '{test.name}': the loading branch needs at least 2 "
+                        "points of increasing sigma_v (the first one anchors the "
+                        "compression line)", test.path, column="sigma_v_kPa")
+    slope = (e[-1] - e[0]) / (eps[-1] - eps[0])
+    sv_un = np.asarray(test.unloading_sigma_v_kPa, dtype=float)
+    e_un = e[0] + slope * (np.asarray(test.unloading_axial_strain, dtype=float) - eps[0])
+    return sv, e, sv_un, e_un
+
+
+def programme(tests, isotropic=(), oedometer=()) -> Programme:
+    """Pack :class:`~bayesgran.io_triaxial.TriaxialTest` s, isotropic and oedometer tests.
+
+    A triaxial test gives ``metadata["e_init"]`` or ``metadata["e_shear"]`` (exactly
+    one); its axial strains must increase strictly (the AR(1) residuals are degenerate
+    on repeated strains). Oedometer tests (``OedometerTest``: ``sigma_v_kPa``,
+    ``axial_strain``, ``e``, ``unloading_sigma_v_kPa``, ``unloading_axial_strain``)
+    enter on their loading branch.
+    """
     if not tests:
         raise DataError("no triaxial test to calibrate on")
     width = max(len(t) for t in tests)
     second = [t.eps_v if t.drained else t.u_kPa for t in tests]
     for t, s in zip(tests, second):
+        _check_strain_steps(t)
         for label, v in (("q_kPa", t.q_kPa), ("eps_v" if t.drained else "u_kPa", s)):
             if not np.max(np.abs(v)) > 0:
-                raise DataError(f"test '{t.name}': {label} is zero at every point, so its "
-                                "noise scale (largest |value|) is zero", t.path)
+                raise DataError(f"test '{t.name}': {label} is zero at every point (a "
+                                "channel that was not recorded?)", t.path, column=label)
+    states = np.array([_initial_state(t) for t in tests]).reshape(len(tests), 2)
     iso = list(isotropic)
-    iso_width = max((len(t.e) for t in iso), default=0)
+    iso_p, _, iso_mask = _padded_block([t.p_kPa for t in iso])
+    oed = [_oedometer_rows(t) for t in oedometer]
+    oed_sv, _, oed_mask = _padded_block([r[0] for r in oed])
+    un_width = max((r[2].size for r in oed), default=0)
+    un_sv, un_e = np.zeros((len(oed), un_width)), np.zeros((len(oed), un_width))
+    un_mask = np.zeros((len(oed), un_width), bool)
+    for i, r in enumerate(oed):
+        un_sv[i, :r[2].size], un_e[i, :r[2].size], un_mask[i, :r[2].size] = r[2], r[3], True
     return Programme(
         names=tuple(t.name for t in tests),
         p0=np.array([t.p0_kPa for t in tests]),
-        e_init=np.array([_e_init(t, "triaxial") for t in tests]),
+        e_init=states[:, 0], e_shear=states[:, 1],
         drained=np.array([t.drained for t in tests]),
         axial_strain=np.array([t.axial_strain[-1] for t in tests]),
         e1=_pad([t.axial_strain for t in tests], width, True),
         mask=_pad([np.ones(len(t)) for t in tests], width, False).astype(bool),
         q=_pad([t.q_kPa for t in tests], width, False),
         second=_pad(second, width, False),
-        scale_q=np.array([np.max(np.abs(t.q_kPa)) for t in tests]),
-        scale_second=np.array([np.max(np.abs(s)) for s in second]),
         iso_names=tuple(t.name for t in iso),
         iso_e_init=np.array([_e_init(t, "isotropic") for t in iso]),
-        iso_p=_pad([t.p_kPa for t in iso], iso_width, True) if iso else np.zeros((0, 0)),
-        iso_e=_pad([t.e for t in iso], iso_width, False) if iso else np.zeros((0, 0)),
-        iso_mask=(_pad([np.ones(len(t.e)) for t in iso], iso_width, False).astype(bool)
-                  if iso else np.zeros((0, 0), bool)),
+        iso_p=iso_p, iso_e=_padded_block([t.e for t in iso])[1], iso_mask=iso_mask,
+        oed_names=tuple(t.name for t in oedometer),
+        oed_sigma_v=oed_sv, oed_e=_padded_block([r[1] for r in oed])[1], oed_mask=oed_mask,
+        oed_unload_sigma_v=un_sv, oed_unload_e=un_e, oed_unload_mask=un_mask,
     )
 
 
@@ -168,6 +319,34 @@ def _full_theta(x, spec: TriaxialSpec):
     return cm.Params(*base.at[idx].set(x))
 
 
+def initial_void_ratios(prog: Programme, theta, xp=jnp):
+    """(e_init, possible) of every test at the parameters ``theta`` (a Params).
+
+    e_init as given, or :func:`~bayesgran.constitutive.model.initial_void_ratio` of
+    e_shear at p0 for the tests that gave e_shear; ``possible`` is False where that
+    state lies on or above the LCL (e_init is then replaced by e_shear, finite, and the
+    simulation is flagged as failed).
+    """
+    e_given = xp.asarray(prog.e_given)
+    if not prog.from_shear.any():
+        return e_given, np.ones(len(prog.names), bool)
+    from_shear = np.asarray(prog.from_shear)
+    e_inv = cm.initial_void_ratio(e_given, xp.asarray(prog.p0), theta.N, theta.lam, xp)
+    margin = cm.lcl_margin(e_given, xp.asarray(prog.p0), theta.N, theta.lam, xp)
+    possible = xp.logical_or(~from_shear, margin > 0.0)
+    return xp.where(xp.logical_and(from_shear, possible), e_inv, e_given), possible
+
+
+def _simulate(prog: Programme, spec: TriaxialSpec, theta, e1):
+    """The adaptive paths of the programme at ``theta`` (a Params), output at ``e1``
+    (tests x points), with status 3 where the initial state is impossible."""
+    e_init, possible = initial_void_ratios(prog, theta, jnp)
+    r = simulate_programme_adaptive(theta, prog.p0, e_init, prog.axial_strain, prog.drained,
+                                    e1_eval=e1, rtol=spec.rtol, atol=spec.atol,
+                                    max_steps=spec.max_steps)
+    return r._replace(status=jnp.where(possible, r.status, 3))
+
+
 def make_forward(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
     """The JAX function ``x -> (y, status)`` of the free parameters ``x`` (no gradient).
 
@@ -176,17 +355,14 @@ def make_forward(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
     (3, tests, points) with the breakage index B_lambda (T8.15, -) as third channel
     (for likelihoods of the PSD after a test, :mod:`bayesgran.inference.joint`).
     ``status`` (tests,): 0 for a finished simulation (see
-    :mod:`bayesgran.constitutive.adaptive`).
+    :mod:`bayesgran.constitutive.adaptive`), 3 where e_shear is on or above the LCL
+    at p0 for these N and lambda.
     """
-    p0, e_init = jnp.asarray(prog.p0), jnp.asarray(prog.e_init)
-    strain, drained = jnp.asarray(prog.axial_strain), jnp.asarray(prog.drained)
-    e1 = jnp.asarray(prog.e1)
+    drained, e1 = jnp.asarray(prog.drained), jnp.asarray(prog.e1)
 
     def forward(x):
         theta = _full_theta(x, spec)
-        r = simulate_programme_adaptive(theta, p0, e_init, strain, drained,
-                                        e1_eval=e1, rtol=spec.rtol, atol=spec.atol,
-                                        max_steps=spec.max_steps)
+        r = _simulate(prog, spec, theta, e1)
         channels = [r.q, jnp.where(drained[:, None], r.eps_v, r.u)]
         if b_lambda:
             channels.append(cm.breakage_index(r.w_p, theta.b, jnp))
@@ -326,17 +502,34 @@ def triaxial_coords(prog: Programme, spec: TriaxialSpec) -> dict[str, list]:
     return {"parameter": list(spec.free_in_order), "test": list(prog.names)}
 
 
+SCALE_FLOOR = 1e-9
+"""Smallest noise scale of a channel (kPa for q and u, - for eps_v): a failed or flat
+model curve cannot make a noise sd 0."""
+
+
+def channel_scales(y, mask, xp=np):
+    """Noise scale of each test and channel: ``max(max |y| over its recorded points,
+    SCALE_FLOOR)``; y (..., channels, tests, points), mask (tests, points).
+
+    ``xp``: a module with ``abs``, ``max`` and ``maximum`` (numpy, jax.numpy,
+    pytensor.tensor).
+    """
+    return xp.maximum(xp.max(xp.abs(y) * mask, axis=-1), SCALE_FLOOR)
+
+
 def triaxial_block(prog: Programme, spec: TriaxialSpec, source=None, b_lambda: bool = False):
     """Add the triaxial likelihood of a programme to the current PyMC model.
 
     The priors of the free parameters, the ``simulation_failed`` potential, ``q_obs``,
-    ``eps_v_obs`` / ``u_obs`` and, with isotropic tests, ``e_obs`` (see the module
-    docstring). Called inside a model with :func:`triaxial_coords`. Returns
-    ``(theta, y)``: the free parameters by name and the simulated channels ``y``
-    (2 or, with ``b_lambda``, 3 channels x tests x points, see :func:`make_forward`),
-    for other blocks sharing the parameters or the simulation.
+    ``eps_v_obs`` / ``u_obs`` (with ``"ar1"`` residuals their AR(1) conditional terms
+    and the correlation lengths ``ell_*``) and, with isotropic tests, ``e_obs``, with
+    oedometer tests ``e_oed_obs`` (see the module docstring). Called inside a model with
+    :func:`triaxial_coords`. Returns ``(theta, y)``: the free parameters by name and the
+    simulated channels ``y`` (2 or, with ``b_lambda``, 3 channels x tests x points, see
+    :func:`make_forward`), for other blocks sharing the parameters or the simulation.
     """
     spec.check(source)
+    _check_known_initial_states(prog, spec, source)
     priors = _priors(spec)
     free = spec.free_in_order
     mask = prog.mask
@@ -347,20 +540,52 @@ def triaxial_block(prog: Programme, spec: TriaxialSpec, source=None, b_lambda: b
     y, failed, _ = op(x)
     pm.Potential("simulation_failed",
                  pt.switch(pt.gt(failed, 0.0), np.float64(-np.inf), np.float64(0.0)))
-    sel_v, sel_u = mask & drained, mask & ~drained
-    rows = np.nonzero(mask)[0]
-    sigma_q = make_prior("sigma_q", priors["sigma_q"], None, source)
-    pm.Normal("q_obs", mu=y[0][mask], sigma=sigma_q * prog.scale_q[rows],
-              observed=prog.q[mask])
-    for sel, channel in ((sel_v, "eps_v"), (sel_u, "u")):
+    scales = channel_scales(y[:2], mask.astype(np.float64), pt)
+    for channel, sel, row in (("q", mask, 0), ("eps_v", mask & drained, 1),
+                              ("u", mask & ~drained, 1)):
         if sel.any():
-            sd = make_prior(NOISE[channel], priors[NOISE[channel]], None, source)
-            pm.Normal(f"{channel}_obs", mu=y[1][sel],
-                      sigma=sd * prog.scale_second[np.nonzero(sel)[0]],
-                      observed=prog.second[sel])
-    if prog.iso_names:
-        _isotropic_term(prog, theta, spec, priors, source)
+            sigma = make_prior(NOISE[channel], priors[NOISE[channel]], None, source)
+            sd = sigma * scales[row][np.nonzero(sel)[0]]
+            observed = (prog.q if row == 0 else prog.second)[sel]
+            ell = (make_prior(CORRELATION[channel], priors[CORRELATION[channel]], None, source)
+                   if spec.residuals == "ar1" else None)
+            _curve_term(f"{channel}_obs", y[row][sel], observed, sd, ell, prog.steps(sel))
+    if prog.iso_names or prog.oed_names:
+        sigma_e = make_prior("sigma_e", priors["sigma_e"], None, source)
+        params = {n: theta.get(n, spec.fixed.get(n)) for n in ("N", "lam", "M")}
+        if prog.iso_names:
+            _isotropic_term(prog, params, sigma_e)
+        if prog.oed_names:
+            _oedometer_term(prog, params, spec, sigma_e)
     return theta, y
+
+
+def _curve_term(name, model, observed, sd, ell, steps):
+    """``name`` ~ the curve points' residual model, one pointwise term per point.
+
+    iid: ``N(model, sd)``. ar1: the conditional of each point given the previous one of
+    its test, ``N(model + phi r_prev, sd sqrt(1 - phi^2))`` with r_prev the observed
+    residual there (data), so the log-likelihood group holds the exact factorisation of
+    each test's joint density (its terms sum to it; a grouped LOO sums them).
+    """
+    if ell is None:
+        pm.Normal(name, mu=model, sigma=sd, observed=observed)
+        return
+    d_e1, first = steps
+    prev = previous_points(first)
+    shift, factor = ar1_conditional(observed[prev] - model[prev], d_e1, first, ell,
+                                    pytensor_namespace())
+    pm.Normal(name, mu=model + shift, sigma=sd * factor, observed=observed)
+
+
+def _check_known_initial_states(prog: Programme, spec: TriaxialSpec, source) -> None:
+    """With N and lam fixed, an e_shear above the LCL is a data error (named), not a
+    run whose every simulation fails."""
+    if prog.from_shear.any() and "N" in spec.fixed and "lam" in spec.fixed:
+        sel = prog.from_shear
+        cm.initial_void_ratios([n for n, s in zip(prog.names, sel) if s], prog.e_shear[sel],
+                               prog.p0[sel], float(spec.fixed["N"]), float(spec.fixed["lam"]),
+                               source)
 
 
 def build_triaxial_model(prog: Programme, spec: TriaxialSpec, source=None):
@@ -371,7 +596,9 @@ def build_triaxial_model(prog: Programme, spec: TriaxialSpec, source=None):
 
 
 def isotropic_fit(prog: Programme, spec: TriaxialSpec) -> dict[str, float]:
-    """Least-squares N and lam of the ICL through the isotropic tests (the free ones).
+    """Least-squares N and lam of the ICL through the isotropic and oedometer tests
+    (the free ones; the oedometer's loading branch at the K0 of the spec, with Jaky's
+    K0 from M fixed, or from the mean of M's prior when M is free).
 
     Used only as the starting point of the optimisation before sampling (as the
     thesis calibrates the compression lines on isotropic tests first): without it the
@@ -391,9 +618,12 @@ def isotropic_fit(prog: Programme, spec: TriaxialSpec) -> dict[str, float]:
     from scipy.optimize import least_squares
 
     free = [n for n in ("N", "lam") if n in spec.free]
-    if not prog.iso_names or not free:
+    if not (prog.iso_names or prog.oed_names) or not free:
         return {}
     p, e, e_init = prog.iso_points()
+    sv, e_oed, sv_anchor, e_anchor = prog.oed_points()
+    M = spec.fixed.get("M", _priors(spec)["M"].get("mu", 1.4))
+    k0 = oedometer_k0({"M": M}, spec)
 
     def resid(z):
         N, lam = np.exp(z)
@@ -401,8 +631,12 @@ def isotropic_fit(prog: Programme, spec: TriaxialSpec) -> dict[str, float]:
             N = spec.fixed["N"]
         if "lam" not in free:
             lam = spec.fixed["lam"]
-        with np.errstate(over="ignore", invalid="ignore"):
-            r = cm.icl_void_ratio(p, cm.icl_pressure(e_init, N, lam), N, lam) - e
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            r = np.concatenate([
+                cm.icl_void_ratio(p, cm.icl_pressure(e_init, N, lam), N, lam) - e,
+                cm.oedometer_void_ratio(sv, sv_anchor, e_anchor, k0, N, lam) - e_oed])
+            above = cm.lcl_margin(e_anchor, cm.k0_mean_stress(sv_anchor, k0), N, lam) <= 0
+        r[p.size:][above] = 10.0                    # -inf in the posterior
         return np.where(np.isfinite(r), r, 10.0)
 
     lower, upper = np.array([-3.0, np.log(0.02)]), np.array([20.0, np.log(5.0)])
@@ -415,14 +649,32 @@ def isotropic_fit(prog: Programme, spec: TriaxialSpec) -> dict[str, float]:
     return {n: float(np.exp(z[i])) for i, n in enumerate(("N", "lam")) if n in free}
 
 
-def _isotropic_term(prog: Programme, theta, spec: TriaxialSpec, priors, source):
+def _isotropic_term(prog: Programme, params, sigma_e):
     xp = pytensor_namespace()
-    N = theta["N"] if "N" in theta else spec.fixed["N"]
-    lam = theta["lam"] if "lam" in theta else spec.fixed["lam"]
+    N, lam = params["N"], params["lam"]
     p, e, e_init = prog.iso_points()
     e_model = cm.icl_void_ratio(p, cm.icl_pressure(e_init, N, lam, xp), N, lam, xp)
-    sigma_e = make_prior("sigma_e", priors["sigma_e"], None, source)
     pm.Normal("e_obs", mu=e_model, sigma=sigma_e, observed=e)
+
+
+def oedometer_k0(params, spec: TriaxialSpec, xp=np):
+    """K0 of the oedometer tests: ``spec.k0``, or Jaky's from the model's M."""
+    return spec.k0 if spec.k0 is not None else cm.jaky_k0(params["M"], xp)
+
+
+def _oedometer_term(prog: Programme, params, spec: TriaxialSpec, sigma_e):
+    """``e_oed_obs``: the loading points after each anchor on the K0 compression line,
+    and ``oedometer_above_lcl`` (-inf where an anchor lies on or above the LCL)."""
+    xp = pytensor_namespace()
+    N, lam = params["N"], params["lam"]
+    k0 = oedometer_k0(params, spec, xp)
+    sv, e, sv_anchor, e_anchor = prog.oed_points()
+    e_model = cm.oedometer_void_ratio(sv, sv_anchor, e_anchor, k0, N, lam, xp)
+    margin = cm.lcl_margin(prog.oed_e[:, 0], cm.k0_mean_stress(prog.oed_sigma_v[:, 0], k0),
+                           N, lam, xp)
+    pm.Potential("oedometer_above_lcl", pt.switch(pt.any(pt.le(margin, 0.0)),
+                                                  np.float64(-np.inf), np.float64(0.0)))
+    pm.Normal("e_oed_obs", mu=e_model, sigma=sigma_e, observed=e)
 
 
 
@@ -536,10 +788,18 @@ def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: i
         chains_start.append(point(x))
     return chains_start, mode, cov, {
         "map_evaluations": int(sum(r.nfev for r in scouts + runs)), "map_starts": len(starts),
-        "map_converged": int(bool(res.success)),
+        "map_converged": int(_converged(runs, res)),
         "map_logp_spread": float(max(r.fun for r in runs) - res.fun),
         "map_logps": [float(-r.fun) for r in runs],
         "hessian_evaluations": 2 * mode.size}
+
+
+def _converged(runs, best) -> bool:
+    """The best optimum converged, or another run converged to the same value (1e-8
+    relative): the noise scale (a max over points) is piecewise smooth, and L-BFGS-B can
+    end on a failed line search at a kink of the optimum another run converged to."""
+    tol = 1e-8 * max(1.0, abs(best.fun))
+    return bool(best.success) or any(r.success and r.fun - best.fun <= tol for r in runs)
 
 
 def laplace_covariance(hess, max_curvature: float = 1e10):
@@ -679,65 +939,196 @@ def _thinned(posterior, n_draws: int, dim: str = "sample"):
     return stacked.isel({dim: slice(None, None, step)})
 
 
+def _free_draws(post, spec: TriaxialSpec) -> np.ndarray:
+    return np.stack([post[n].values for n in spec.free_in_order], axis=1)    # (S, n_free)
+
+
+def _run_draws(prog: Programme, spec: TriaxialSpec, x: np.ndarray, e1: np.ndarray) -> dict:
+    """The programme at every draw ``x`` (S, n_free), output at ``e1`` (tests x n):
+    q, p, eps_v, u, e, b_lambda, second (S, tests, n) and status (S, tests)."""
+    def run(xi):
+        th = _full_theta(xi, spec)
+        r = _simulate(prog, spec, th, jnp.asarray(e1))
+        return r.q, r.p, r.eps_v, r.u, r.e, cm.breakage_index(r.w_p, th.b, jnp), r.status
+
+    out = dict(zip(("q", "p", "eps_v", "u", "e", "b_lambda", "status"),
+                   (np.asarray(a) for a in jax.jit(jax.vmap(run))(x))))
+    out["second"] = np.where(prog.drained[None, :, None], out["eps_v"], out["u"])
+    return out
+
+
+def _channel_sds(post, prog: Programme, scales: np.ndarray) -> np.ndarray:
+    """Noise sd of each draw, channel and test (S, 2, tests) from the model ``scales``."""
+    second = np.where(prog.drained[None, :], _noise(post, "sigma_eps_v")[:, :, 0],
+                      _noise(post, "sigma_u")[:, :, 0])
+    return np.stack([post["sigma_q"].values[:, None] * scales[:, 0], second * scales[:, 1]], 1)
+
+
+def _channel_ells(post, prog: Programme, spec: TriaxialSpec):
+    """Correlation length of each draw, channel and test (S, 2, tests); None for iid."""
+    if spec.residuals != "ar1":
+        return None
+    n = (post.sizes["sample"], len(prog.names))
+    ell = {k: (np.broadcast_to(post[v].values[:, None], n) if v in post else np.ones(n))
+           for k, v in CORRELATION.items()}
+    return np.stack([ell["q"], np.where(prog.drained[None, :], ell["eps_v"], ell["u"])], 1)
+
+
+def _replicates(model: np.ndarray, e1: np.ndarray, sd: np.ndarray, ell, rng) -> np.ndarray:
+    """model (S, 2, tests, n) + residual paths of the residual model at ``e1`` (tests, n)."""
+    return model + ou_path(e1[None, None], ell, sd, rng)
+
+
 def predict_paths(idata, prog: Programme, spec: TriaxialSpec, n_draws: int = 200,
                   n_points: int = 101, seed: int = 0):
     """Posterior predictive paths of every test on a dense axial-strain grid.
 
     For ``n_draws`` evenly thinned posterior draws, each test is simulated (adaptive
-    scheme of ``spec``) at ``n_points`` axial strains from 0 to its last recorded one.
+    scheme of ``spec``) at ``n_points`` axial strains from 0 to its last recorded one
+    (and at its recorded strains, for the noise scale: the largest |model| there).
     Returns an ``xarray.Dataset`` with dims (sample, test, step): the model curves
     ``q``, ``p``, ``eps_v``, ``u`` (kPa or -), ``e`` and ``b_lambda``, the replicated
-    observations ``q_rep`` and ``second_rep`` (model + noise of the noise model),
-    ``e1`` (test, step), and ``status`` (sample, test); and, when the programme has
-    isotropic tests, ``e_iso`` / ``e_iso_rep`` on ``p_iso`` (iso_test, iso_step).
+    observations ``q_rep`` and ``second_rep`` (model + a path of the residual model:
+    independent, or with ``"ar1"`` an OU path of the draw's sd and ell on the grid,
+    marginally N(0, sd^2)), ``e1`` (test, step), ``status`` and the noise scales
+    ``scale_q`` / ``scale_second`` (sample, test); with isotropic tests ``e_iso`` /
+    ``e_iso_rep`` on ``p_iso`` (iso_test, iso_step); with oedometer tests ``e_oed`` /
+    ``e_oed_rep`` on ``sigma_v_oed`` (oed_test, oed_step, kPa), the loading branch
+    from its anchor to its last point.
     """
     import xarray as xr
 
     post = _thinned(idata.posterior, n_draws)
-    free = spec.free_in_order
-    x = np.stack([post[n].values for n in free], axis=1)          # (S, n_free)
-    e1 = np.linspace(0.0, 1.0, n_points)[None, :] * prog.axial_strain[:, None]
-
-    def run(xi):
-        th = _full_theta(xi, spec)
-        r = simulate_programme_adaptive(th, prog.p0, prog.e_init, prog.axial_strain,
-                                        prog.drained, e1_eval=e1, rtol=spec.rtol,
-                                        atol=spec.atol, max_steps=spec.max_steps)
-        b = cm.breakage_index(r.w_p, th.b, jnp)
-        return r.q, r.p, r.eps_v, r.u, r.e, b, r.status
-
-    q, p, eps_v, u, e, b, status = (np.asarray(a) for a in jax.jit(jax.vmap(run))(x))
-    rng = np.random.default_rng(seed)
-    sd_q = post["sigma_q"].values[:, None, None] * prog.scale_q[None, :, None]
-    second = np.where(prog.drained[None, :, None], eps_v, u)
-    sd_2 = np.where(prog.drained[None, :, None],
-                    _noise(post, "sigma_eps_v"), _noise(post, "sigma_u"))
-    sd_2 = sd_2 * prog.scale_second[None, :, None]
+    x = _free_draws(post, spec)
+    dense = np.linspace(0.0, 1.0, n_points)[None, :] * prog.axial_strain[:, None]
+    grid = np.concatenate([dense, prog.e1], axis=1)
+    order = np.argsort(grid, axis=1, kind="stable")
+    rank = np.argsort(order, axis=1)            # position of each grid point after sorting
+    runs = _run_draws(prog, spec, x, np.take_along_axis(grid, order, axis=1))
+    at = {k: np.take_along_axis(v, rank[None], axis=2) for k, v in runs.items()
+          if k != "status"}
+    scales = channel_scales(np.stack([at["q"], at["second"]], 1)[..., n_points:], prog.mask)
+    model = np.stack([at["q"], at["second"]], 1)[..., :n_points]
+    rep = _replicates(model, dense, _channel_sds(post, prog, scales),
+                      _channel_ells(post, prog, spec), np.random.default_rng(seed))
     dims = ("sample", "test", "step")
-    data = {k: (dims, v) for k, v in dict(q=q, p=p, eps_v=eps_v, u=u, e=e, b_lambda=b).items()}
-    data["q_rep"] = (dims, q + rng.normal(size=q.shape) * sd_q)
-    data["second_rep"] = (dims, second + rng.normal(size=q.shape) * sd_2)
-    data["status"] = (("sample", "test"), status)
-    data["e1"] = (("test", "step"), e1)
+    data = {k: (dims, at[k][..., :n_points]) for k in ("q", "p", "eps_v", "u", "e", "b_lambda")}
+    data.update(q_rep=(dims, rep[:, 0]), second_rep=(dims, rep[:, 1]),
+                status=(("sample", "test"), runs["status"]), e1=(("test", "step"), dense),
+                scale_q=(("sample", "test"), scales[:, 0]),
+                scale_second=(("sample", "test"), scales[:, 1]))
     coords = {"test": list(prog.names)}
-    if prog.iso_names:
-        p_iso = np.geomspace(prog.iso_p[prog.iso_mask].min() / 2,
-                             prog.iso_p[prog.iso_mask].max() * 2, n_points)
-        lam = _param(post, spec, "lam")[:, None, None]
-        N = _param(post, spec, "N")[:, None, None]
-        p_icl = cm.icl_pressure(prog.iso_e_init[None, :, None], N, lam)
-        e_iso = cm.icl_void_ratio(p_iso[None, None, :], p_icl, N, lam)
-        sd_e = post["sigma_e"].values[:, None, None]
-        data["e_iso"] = (("sample", "iso_test", "iso_step"), e_iso)
-        data["e_iso_rep"] = (("sample", "iso_test", "iso_step"),
-                             e_iso + rng.normal(size=e_iso.shape) * sd_e)
-        data["p_iso"] = (("iso_step",), p_iso)
-        coords["iso_test"] = list(prog.iso_names)
+    rng = np.random.default_rng(seed + 1)
+    for block in (_isotropic_predictions(post, prog, spec, n_points, rng),
+                  _oedometer_predictions(post, prog, spec, n_points, rng)):
+        if block:
+            data.update(block[0])
+            coords.update(block[1])
     ds = xr.Dataset(data, coords=coords)
-    for k, units in dict(q="kPa", p="kPa", u="kPa", q_rep="kPa", eps_v="-", e="-").items():
+    for k, units in dict(q="kPa", p="kPa", u="kPa", q_rep="kPa", eps_v="-", e="-",
+                         scale_q="kPa").items():
         ds[k].attrs["units"] = units
+    if "sigma_v_oed" in ds:
+        ds["sigma_v_oed"].attrs["units"] = "kPa"
     ds.attrs["n_draws"] = int(x.shape[0])
+    ds.attrs["residuals"] = spec.residuals
     return ds
+
+
+def _isotropic_predictions(post, prog: Programme, spec: TriaxialSpec, n_points: int, rng):
+    if not prog.iso_names:
+        return None
+    p_iso = np.geomspace(prog.iso_p[prog.iso_mask].min() / 2,
+                         prog.iso_p[prog.iso_mask].max() * 2, n_points)
+    lam = _param(post, spec, "lam")[:, None, None]
+    N = _param(post, spec, "N")[:, None, None]
+    p_icl = cm.icl_pressure(prog.iso_e_init[None, :, None], N, lam)
+    e_iso = cm.icl_void_ratio(p_iso[None, None, :], p_icl, N, lam)
+    sd_e = post["sigma_e"].values[:, None, None]
+    dims = ("sample", "iso_test", "iso_step")
+    return ({"e_iso": (dims, e_iso), "e_iso_rep": (dims, e_iso + rng.normal(size=e_iso.shape)
+                                                   * sd_e),
+             "p_iso": (("iso_step",), p_iso)}, {"iso_test": list(prog.iso_names)})
+
+
+def _oedometer_predictions(post, prog: Programme, spec: TriaxialSpec, n_points: int, rng):
+    if not prog.oed_names:
+        return None
+    anchor_sv, anchor_e = prog.oed_sigma_v[:, :1], prog.oed_e[:, :1]
+    last = np.max(np.where(prog.oed_mask, prog.oed_sigma_v, 0.0), axis=1, keepdims=True)
+    sv = anchor_sv * np.exp(np.linspace(0.0, 1.0, n_points)[None, :] * np.log(last / anchor_sv))
+    par = {n: _param(post, spec, n)[:, None, None] for n in ("N", "lam", "M")}
+    k0 = oedometer_k0(par, spec)
+    e_oed = cm.oedometer_void_ratio(sv[None], anchor_sv[None], anchor_e[None], k0, par["N"],
+                                    par["lam"])
+    e_oed = np.broadcast_to(e_oed, (post.sizes["sample"],) + sv.shape)
+    sd_e = post["sigma_e"].values[:, None, None]
+    dims = ("sample", "oed_test", "oed_step")
+    return ({"e_oed": (dims, e_oed), "e_oed_rep": (dims, e_oed + rng.normal(size=e_oed.shape)
+                                                   * sd_e),
+             "sigma_v_oed": (("oed_test", "oed_step"), sv)}, {"oed_test": list(prog.oed_names)})
+
+
+def predict_at_points(idata, prog: Programme, spec: TriaxialSpec, n_draws: int = 200,
+                      seed: int = 0):
+    """Model curves and replicated observations at the recorded strains of ``prog``.
+
+    ``prog`` may hold tests not used in the fit (leave-one-test-out validation). For
+    ``n_draws`` evenly thinned posterior draws: an ``xarray.Dataset`` on (sample, test,
+    point) with ``q``, ``second`` (model: q in kPa; eps_v, or u in kPa) and ``q_rep``,
+    ``second_rep`` (model + a path of the spec's residual model, NaN at padded points),
+    ``scale_q`` / ``scale_second`` and ``status`` (sample, test), and the observations
+    ``q_obs``, ``second_obs``, ``e1`` and ``mask`` (test, point).
+    """
+    import xarray as xr
+
+    post = _thinned(idata.posterior, n_draws)
+    runs = _run_draws(prog, spec, _free_draws(post, spec), prog.e1)
+    model = np.stack([runs["q"], runs["second"]], 1)
+    scales = channel_scales(model, prog.mask)
+    rep = _replicates(model, prog.e1, _channel_sds(post, prog, scales),
+                      _channel_ells(post, prog, spec), np.random.default_rng(seed))
+    rep = np.where(prog.mask, rep, np.nan)
+    dims, obs = ("sample", "test", "point"), ("test", "point")
+    return xr.Dataset(
+        {"q": (dims, model[:, 0], {"units": "kPa"}), "second": (dims, model[:, 1]),
+         "q_rep": (dims, rep[:, 0], {"units": "kPa"}), "second_rep": (dims, rep[:, 1]),
+         "scale_q": (("sample", "test"), scales[:, 0], {"units": "kPa"}),
+         "scale_second": (("sample", "test"), scales[:, 1]),
+         "status": (("sample", "test"), runs["status"]),
+         "q_obs": (obs, prog.q, {"units": "kPa"}), "second_obs": (obs, prog.second),
+         "e1": (obs, prog.e1), "mask": (obs, prog.mask.astype(np.int8))},
+        coords={"test": list(prog.names)}, attrs={"residuals": spec.residuals})
+
+
+def test_log_density(idata, prog: Programme, spec: TriaxialSpec, n_draws: int = 200):
+    """Joint log density of each test's recorded points (both channels) per draw.
+
+    Under each of ``n_draws`` evenly thinned posterior draws and the spec's residual
+    model (the terms of the likelihood: noise scale from the draw's model curve).
+    Returns (draws, tests); -inf where the simulation fails. The exact
+    leave-one-test-out elpd of a held-out test is
+    ``logsumexp(out[:, t]) - log(n_draws)`` with the posterior of a fit without it.
+    """
+    post = _thinned(idata.posterior, n_draws)
+    runs = _run_draws(prog, spec, _free_draws(post, spec), prog.e1)
+    model = np.stack([runs["q"], runs["second"]], 1)
+    observed = np.stack([prog.q, prog.second])
+    sd = _channel_sds(post, prog, channel_scales(model, prog.mask))
+    ell = _channel_ells(post, prog, spec)
+    out = np.zeros((model.shape[0], len(prog.names)))
+    for t in range(len(prog.names)):
+        n = int(prog.mask[t].sum())
+        d_e1 = np.diff(prog.e1[t, :n], prepend=prog.e1[t, 0])
+        first = np.arange(n) == 0
+        for c in range(2):
+            terms = ar1_log_terms(observed[c, t, :n] - model[:, c, t, :n], d_e1, first,
+                                  None if ell is None else ell[:, c, t, None], sd[:, c, t, None])
+            out[:, t] += terms.sum(axis=1)
+    return np.where(runs["status"] == 0, out, -np.inf)
+
+
+test_log_density.__test__ = False      # not a pytest test, whatever imports it
 
 
 def _noise(post, name):
@@ -771,17 +1162,20 @@ def read_truth(path, material: str) -> dict[str, float]:
     return truth
 
 
-def _constant_data(prog: Programme):
+def _constant_data(prog: Programme, scales: np.ndarray):
+    """The programme; ``scales`` (2, tests): the posterior-mean noise scales (largest
+    |model| over the recorded points) of q and the second channel."""
     import xarray as xr
 
     ds = xr.Dataset(
         {"p0": ("test", prog.p0), "e_init": ("test", prog.e_init),
+         "e_shear": ("test", prog.e_shear),
          "drained": ("test", prog.drained.astype(np.int8)),
          "axial_strain": ("test", prog.axial_strain),
          "e1_obs": (("test", "point"), prog.e1),
          "mask": (("test", "point"), prog.mask.astype(np.int8)),
          "q_kPa": (("test", "point"), prog.q), "second": (("test", "point"), prog.second),
-         "scale_q": ("test", prog.scale_q), "scale_second": ("test", prog.scale_second)},
+         "scale_q": ("test", scales[0]), "scale_second": ("test", scales[1])},
         coords={"test": list(prog.names)})
     if prog.iso_names:
         ds = ds.assign(iso_e_init=("iso_test", prog.iso_e_init),
@@ -789,24 +1183,39 @@ def _constant_data(prog: Programme):
                        iso_e=(("iso_test", "iso_point"), prog.iso_e),
                        iso_mask=(("iso_test", "iso_point"), prog.iso_mask.astype(np.int8)))
         ds = ds.assign_coords(iso_test=list(prog.iso_names))
+    if prog.oed_names:
+        oed, unload = ("oed_test", "oed_point"), ("oed_test", "oed_unload_point")
+        ds = ds.assign(oed_sigma_v_kPa=(oed, prog.oed_sigma_v, {"units": "kPa"}),
+                       oed_e=(oed, prog.oed_e), oed_mask=(oed, prog.oed_mask.astype(np.int8)),
+                       oed_unload_sigma_v_kPa=(unload, prog.oed_unload_sigma_v,
+                                               {"units": "kPa"}),
+                       oed_unload_e=(unload, prog.oed_unload_e),
+                       oed_unload_mask=(unload, prog.oed_unload_mask.astype(np.int8)))
+        ds = ds.assign_coords(oed_test=list(prog.oed_names))
+        ds["oed_unload_e"].attrs["long_name"] = ("void ratio of the unloading branch (not in "
+                                                 "the likelihood: no unloading law)")
     ds["second"].attrs["long_name"] = "eps_v (drained, -) or u (undrained, kPa)"
+    ds["scale_q"].attrs.update(units="kPa", long_name="posterior mean of the noise scale "
+                               "(largest |model q| over the recorded points)")
+    ds["scale_second"].attrs["long_name"] = ("posterior mean of the noise scale (largest "
+                                             "|model eps_v or u| over the recorded points)")
     return ds
 
 
 def calibrate_triaxial(tests, isotropic, spec: TriaxialSpec, sampler,
                        nuts_sampler: str = "pymc", predictive_draws: int = 200,
-                       truth: Mapping[str, float] | None = None, source=None):
+                       truth: Mapping[str, float] | None = None, source=None, oedometer=()):
     """Calibrate the programme; InferenceData with prior, predictions and the programme.
 
     Groups added to the sampler's: ``prior`` (the parameters' prior draws, for the
     posterior/prior contraction), ``predictions`` (:func:`predict_paths`, dims chain=1,
     draw, test, step) and ``constant_data`` (the programme). Posterior attrs: the
-    fixed values, the integrator settings, the truth when given and
-    :func:`identification` (JSON).
+    fixed values, the integrator settings, ``residuals``, ``k0``, the truth when given
+    and :func:`identification` (JSON).
     """
     import json
 
-    prog = programme(tests, isotropic)
+    prog = programme(tests, isotropic, oedometer)
     model = build_triaxial_model(prog, spec, source)
     idata = sample_triaxial(model, sampler, nuts_sampler, isotropic_fit(prog, spec))
     add_triaxial_results(idata, model, prog, spec, sampler.random_seed, predictive_draws,
@@ -824,24 +1233,27 @@ def add_triaxial_results(idata, model, prog: Programme, spec: TriaxialSpec, rand
     import json
     import warnings
 
-    names = [*spec.free_in_order, *(v for v in ("sigma_q", "sigma_eps_v", "sigma_u", "sigma_e")
+    names = [*spec.free_in_order, *(v for v in (*NOISE.values(), *CORRELATION.values())
                                     if v in model.named_vars)]
     with model, warnings.catch_warnings():
         # "The effect of Potentials ... is ignored": wanted here, the contraction is
-        # against the priors as written (simulation_failed is the only potential)
+        # against the priors as written (the potentials only flag failed simulations)
         warnings.filterwarnings("ignore", "The effect of Potentials", UserWarning)
         prior = pm.sample_prior_predictive(draws=2000, var_names=names,
                                            random_seed=random_seed)
     idata.extend(prior)
     pred = predict_paths(idata, prog, spec, n_draws=predictive_draws)
+    scales = np.stack([pred["scale_q"].mean("sample").values,
+                       pred["scale_second"].mean("sample").values])
     pred = pred.rename_dims(sample="draw")
     pred = pred.assign({k: pred[k].expand_dims(chain=1) for k in pred.data_vars
                         if "draw" in pred[k].dims})
-    idata.add_groups(predictions=pred, constant_data=_constant_data(prog))
+    idata.add_groups(predictions=pred, constant_data=_constant_data(prog, scales))
     idata.posterior.attrs.update(
         scene_kind="triaxial", fixed=json.dumps(dict(spec.fixed)),
         free=json.dumps(list(spec.free_in_order)), rtol=spec.rtol, atol=spec.atol,
         max_steps=spec.max_steps, scheme="adaptive Dormand-Prince 5(4)",
+        residuals=spec.residuals, k0=spec.k0_label,
         truth=json.dumps(dict(truth)) if truth else "")
 
 
@@ -877,24 +1289,78 @@ def fisher_groups(idata, prog: Programme, spec: TriaxialSpec, x: np.ndarray,
     """Fisher information in log parameters of each test group of :func:`identification`.
 
     ``x``: the free parameters, ``jac``: the simulator's Jacobian there (its first two
-    channels are used). Returns group name -> (n_free, n_free), "all" last.
+    channels are used). The noise sds are the posterior-mean sigmas times the model's
+    scales at ``x`` (held fixed: their dependence on the parameters is left out); with
+    ``"ar1"`` residuals the Jacobian is whitened by the AR(1) conditionals at the
+    posterior-mean correlation lengths (``J_i - phi_i J_(i-1)`` over
+    ``sd sqrt(1 - phi_i^2)``, the exact ``J^T Sigma^-1 J`` of the OU covariance).
+    Groups: every test, all drained, all undrained, "isotropic" and "oedometer" (with
+    such tests), "all" last. Returns group name -> (n_free, n_free).
     """
     post = idata.posterior
-    jac_log = jac[:2] * x                                       # d y / d ln theta
+    y, _ = (np.asarray(a) for a in jax.jit(make_forward(prog, spec))(x))
+    scales = channel_scales(y, prog.mask)
     sd_second = np.where(prog.drained, _mean(post, "sigma_eps_v"), _mean(post, "sigma_u"))
-    sd = np.stack([np.broadcast_to((_mean(post, "sigma_q") * prog.scale_q)[:, None],
-                                   prog.mask.shape),
-                   np.broadcast_to((sd_second * prog.scale_second)[:, None], prog.mask.shape)])
-    w = prog.mask[None] / sd**2                                 # (2, tests, points)
-    fisher = np.einsum("ctp,ctpi,ctpj->tij", w, jac_log, jac_log)
+    sd = np.stack([_mean(post, "sigma_q") * scales[0], sd_second * scales[1]])   # (2, tests)
+    white = _whitened(jac[:2] * x, prog, spec, post) / sd[:, :, None, None]
+    white = white * prog.mask[None, :, :, None]
+    fisher = np.einsum("ctpi,ctpj->tij", white, white)
     groups = {name: fisher[i] for i, name in enumerate(prog.names)}
     groups["all drained"] = fisher[prog.drained].sum(axis=0)
     groups["all undrained"] = fisher[~prog.drained].sum(axis=0)
-    iso = _isotropic_fisher(prog, spec, post, list(spec.free_in_order), x)
-    if iso is not None:
-        groups["isotropic"] = iso
-    groups["all"] = fisher.sum(axis=0) + (0.0 if iso is None else iso)
+    compression = _compression_fisher(prog, spec, post, x)
+    groups.update(compression)
+    groups["all"] = fisher.sum(axis=0) + sum(compression.values(), np.zeros_like(fisher[0]))
     return groups
+
+
+def _whitened(jac_log: np.ndarray, prog: Programme, spec: TriaxialSpec, post) -> np.ndarray:
+    """``jac_log`` (2, tests, points, n_free) through the AR(1) conditionals (unit sd)."""
+    if spec.residuals != "ar1":
+        return jac_log
+    ell = np.stack([np.full(len(prog.names), _mean(post, CORRELATION["q"], 1.0)),
+                    np.where(prog.drained, _mean(post, CORRELATION["eps_v"], 1.0),
+                             _mean(post, CORRELATION["u"], 1.0))])
+    d_e1 = np.diff(prog.e1, axis=1, prepend=prog.e1[:, :1])
+    first = ~prog.mask.copy()                         # padded points: no conditional
+    first[:, 0] = True
+    prev = np.concatenate([jac_log[:, :, :1], jac_log[:, :, :-1]], axis=2)
+    shift, factor = ar1_conditional(prev, d_e1[None, :, :, None], first[None, :, :, None],
+                                    ell[:, :, None, None])
+    return (jac_log - shift) / factor
+
+
+def _mean(post, name, missing=np.inf):
+    return float(post[name].mean()) if name in post else missing
+
+
+def _compression_fisher(prog: Programme, spec: TriaxialSpec, post, x) -> dict:
+    """Fisher information of the isotropic and the oedometer tests (log parameters)."""
+    out = {}
+    log_x = jnp.log(jnp.asarray(x))
+    if prog.iso_names:
+        p, _, e_init = (jnp.asarray(a) for a in prog.iso_points())
+
+        def e_iso(lx):
+            th = _full_theta(jnp.exp(lx), spec)
+            return cm.icl_void_ratio(p, cm.icl_pressure(e_init, th.N, th.lam, jnp), th.N,
+                                     th.lam, jnp)
+
+        out["isotropic"] = e_iso
+    if prog.oed_names:
+        sv, _, sv_anchor, e_anchor = (jnp.asarray(a) for a in prog.oed_points())
+
+        def e_oed(lx):
+            th = _full_theta(jnp.exp(lx), spec)
+            k0 = oedometer_k0({"M": th.M}, spec, jnp)
+            return cm.oedometer_void_ratio(sv, sv_anchor, e_anchor, k0, th.N, th.lam, jnp)
+
+        out["oedometer"] = e_oed
+    fisher = {}
+    for name, e_model in out.items():
+        jac = np.asarray(jax.jacfwd(e_model)(log_x))
+        fisher[name] = jac.T @ jac / _mean(post, "sigma_e") ** 2
+    return fisher
 
 
 def contraction(idata, spec: TriaxialSpec, groups: Mapping[str, np.ndarray]) -> dict:
@@ -910,21 +1376,3 @@ def contraction(idata, spec: TriaxialSpec, groups: Mapping[str, np.ndarray]) -> 
     return {"parameters": free, "groups": list(groups), "at": "posterior mean",
             "contraction": [table[g] for g in groups],
             "posterior_log_contraction": (1.0 - post_var / prior_var).tolist()}
-
-
-def _mean(post, name):
-    return float(post[name].mean()) if name in post else np.inf
-
-
-def _isotropic_fisher(prog, spec, post, free, x):
-    if not prog.iso_names:
-        return None
-    p, _, e_init = (jnp.asarray(a) for a in prog.iso_points())
-
-    def e_model(log_x):
-        th = _full_theta(jnp.exp(log_x), spec)
-        return cm.icl_void_ratio(p, cm.icl_pressure(e_init, th.N, th.lam, jnp), th.N,
-                                 th.lam, jnp)
-
-    jac = np.asarray(jax.jacfwd(e_model)(jnp.log(jnp.asarray(x))))
-    return jac.T @ jac / _mean(post, "sigma_e") ** 2

@@ -5,13 +5,15 @@ See :mod:`bayesgran.inference.triaxial` for the model, noise model and failures.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from collections.abc import Mapping
 
 from ..constitutive import model as cm
 from ..errors import SceneError
+from .residuals import RESIDUAL_MODELS
 
-__all__ = ["NOISE", "NUTS_SAMPLERS", "TriaxialSpec"]
+__all__ = ["CORRELATION", "NOISE", "NUTS_SAMPLERS", "RESIDUAL_MODELS", "TriaxialSpec"]
 
 NUTS_SAMPLERS = ("pymc", "numpyro")
 """``[triaxial] nuts_sampler`` choices: PyMC's NUTS (default; failures counted per draw)
@@ -24,6 +26,9 @@ at the maximum tree depth."""
 NOISE = {"q": "sigma_q", "eps_v": "sigma_eps_v", "u": "sigma_u", "e": "sigma_e"}
 """Channel -> noise parameter (see the module docstring)."""
 
+CORRELATION = {"q": "ell_q", "eps_v": "ell_eps_v", "u": "ell_u"}
+"""Channel -> correlation length of the ``"ar1"`` residuals (fraction of axial strain)."""
+
 
 @dataclass(frozen=True)
 class TriaxialSpec:
@@ -32,7 +37,11 @@ class TriaxialSpec:
     free: names of the parameters with a prior (table 8.1 names, see
     :data:`bayesgran.constitutive.PARAM_NAMES`); fixed: values of all the others;
     priors: overrides of the default priors (free parameters and noise sd);
-    rtol, atol, max_steps: the adaptive integrator's settings.
+    rtol, atol, max_steps: the adaptive integrator's settings; residuals: the residual
+    model of the curves, ``"iid"`` (independent) or ``"ar1"`` (Ornstein-Uhlenbeck in
+    axial strain, :mod:`bayesgran.inference.residuals`); k0: the earth-pressure
+    coefficient of the oedometer tests' loading branch, ``None`` for Jaky's
+    ``1 - sin phi_cs`` from the model's M, or a fixed value in (0, 1].
     """
 
     free: tuple[str, ...]
@@ -41,6 +50,8 @@ class TriaxialSpec:
     rtol: float = 1e-6
     atol: float = 1e-9
     max_steps: int = 10000
+    residuals: str = "iid"
+    k0: float | None = None
 
     def check(self, source=None) -> None:
         """Every parameter free or fixed, not both; priors name known parameters."""
@@ -59,10 +70,29 @@ class TriaxialSpec:
                              "free or give their values in fixed", source, "triaxial")
         if not self.free:
             raise SceneError("no free parameter", source, "triaxial.free")
+        if self.residuals not in RESIDUAL_MODELS:
+            raise SceneError(f"residuals must be one of {list(RESIDUAL_MODELS)}, got "
+                             f"{self.residuals!r}", source, "triaxial.residuals")
+        if self.k0 is not None and not (isinstance(self.k0, (int, float))
+                                        and math.isfinite(self.k0) and 0.0 < self.k0 <= 1.0):
+            raise SceneError(f"k0 must be \"jaky\" (K0 = 1 - sin phi_cs from M) or a number in "
+                             f"(0, 1] (normally consolidated loading branch), got {self.k0!r}",
+                             source, "triaxial.k0")
         for name in self.priors:
-            if name not in self.free and name not in NOISE.values():
+            if name not in self.free and name not in self.noise_parameters:
                 raise SceneError(f"a prior for '{name}', which is not free; free: "
                                  f"{list(self.free)}", source, f"priors.{name}")
+
+    @property
+    def noise_parameters(self) -> tuple[str, ...]:
+        """Every noise sd and, with ``"ar1"`` residuals, correlation length a prior may name."""
+        ell = tuple(CORRELATION.values()) if self.residuals == "ar1" else ()
+        return (*NOISE.values(), *ell)
+
+    @property
+    def k0_label(self) -> str:
+        """``"jaky"`` or the fixed K0 as a string (the ``k0`` posterior attr)."""
+        return "jaky" if self.k0 is None else repr(float(self.k0))
 
     @property
     def free_in_order(self) -> tuple[str, ...]:

@@ -1,29 +1,28 @@
 """Recovery studies of triaxial scenes: the ch. 8 constitutive model (needs JAX).
 
 The design of a replicate is the scene's programme: every triaxial test keeps its
-confining pressure, initial void ratio, drainage and recorded axial strains, every
-isotropic test its pressures and e_init. At a truth, the curves are simulated with
-the scene's adaptive scheme and the noise model of
+confining pressure, initial state (e_init or e_shear), drainage and recorded axial
+strains, every isotropic test its pressures and e_init, every oedometer test its
+loading stresses and anchor (first point). At a truth, the curves are simulated with
+the scene's adaptive scheme and the residual model of
 :func:`bayesgran.inference.triaxial.build_triaxial_model` is added: per test and
-channel, Gaussian noise of sd ``sigma_q`` (``sigma_eps_v``, ``sigma_u``) times the
-largest |simulated| value of that test's channel, and ``sigma_e`` (absolute) on the
-isotropic void ratios.
+channel, a Gaussian residual path of sd ``sigma_q`` (``sigma_eps_v``, ``sigma_u``)
+times the largest |simulated| value of that test's channel at its recorded points
+(independent, or with ``"ar1"`` residuals an Ornstein-Uhlenbeck path in axial strain
+with the truth's ``ell_*``), and ``sigma_e`` (absolute) on the isotropic void ratios
+and on the oedometer's loading points after the anchor (the anchor is exact).
 
-One approximation, as in ``data/make_triaxial.py``: the likelihood scales its noise
-by the largest |observed| value, which is not known before the noise is drawn, so the
-simulation scales by the largest |simulated| one. The two differ by a factor of about
-1 + sigma, not 1 +- sigma: the largest of several noisy points near a curve's peak lies
-above the peak. The calibrated relative sds are therefore slightly low: in the
-20-replicate rockfill study the posterior means of ``sigma_q`` and ``sigma_u`` were
-2.1 +- 1.1 % and 3.1 +- 1.0 % below the truths (``sigma_eps_v``, largest at one end
-of most curves, +1.0 +- 1.7 %), and ``sigma_u``'s SBC p-value was 0.015.
+The likelihood scales its noise by the same largest |model| value, so simulation and
+likelihood agree exactly. (Until issue 13 the likelihood scaled by the largest
+|observed| value, which lies above the curve's peak by about one noise sd: the
+calibrated relative sds came out 1-3 % low in the rockfill study.)
 
-A truth whose simulation fails (step limit, p <= 0, drained limit point, ...) raises
-:class:`~bayesgran.errors.SimulationError`; the study records the replicate as
-failed. The calibration's ``simulation_failed`` potential gives such parameters zero
-posterior mass, so the calibrated model's prior is the scene's prior restricted to
-parameters that simulate: SBC ranks stay exact only if failed truths are rare, and
-the study reports how many there were.
+A truth whose simulation fails (step limit, p <= 0, drained limit point, an e_shear
+above the LCL, ...) raises :class:`~bayesgran.errors.SimulationError`; the study
+records the replicate as failed. The calibration's ``simulation_failed`` potential
+gives such parameters zero posterior mass, so the calibrated model's prior is the
+scene's prior restricted to parameters that simulate: SBC ranks stay exact only if
+failed truths are rare, and the study reports how many there were.
 """
 
 from __future__ import annotations
@@ -36,7 +35,8 @@ import xarray as xr
 from ..constitutive import model as cm
 from ..errors import SimulationError
 from ..inference.priors import CONSTITUTIVE_PRIORS, draw_prior
-from ..inference.triaxial_spec import NOISE, TriaxialSpec
+from ..inference.residuals import ou_path
+from ..inference.triaxial_spec import CORRELATION, NOISE, TriaxialSpec
 
 __all__ = ["TriaxialAdapter"]
 
@@ -54,24 +54,37 @@ class TriaxialAdapter:
     isotropic: tuple
     nuts_sampler: str
     source: str
+    oedometer: tuple = ()
     _forward: object = None
 
     @classmethod
     def from_scene(cls, scene, data) -> "TriaxialAdapter":
-        """The adapter of a validated triaxial scene and its (tests, isotropic) data."""
+        """The adapter of a validated triaxial scene and its (tests, isotropic[,
+        oedometer]) data."""
         from ..kinds import _triaxial_spec
 
-        tests, isotropic = data
+        tests, isotropic, *oedometer = data
         return cls(_triaxial_spec(scene), tuple(tests), tuple(isotropic),
-                   scene.kind_spec["nuts_sampler"], str(scene.path))
+                   scene.kind_spec["nuts_sampler"], str(scene.path),
+                   tuple(oedometer[0]) if oedometer else ())
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The curve channels of this programme: q, and eps_v and / or u."""
+        names = ["q"]
+        names += ["eps_v"] if any(t.drained for t in self.tests) else []
+        names += ["u"] if not all(t.drained for t in self.tests) else []
+        return tuple(names)
 
     @property
     def noise_names(self) -> tuple[str, ...]:
-        """The noise sds of this programme's channels."""
-        names = [NOISE["q"]]
-        names += [NOISE["eps_v"]] if any(t.drained for t in self.tests) else []
-        names += [NOISE["u"]] if not all(t.drained for t in self.tests) else []
-        return (*names, *([NOISE["e"]] if self.isotropic else []))
+        """The noise sds of this programme's channels and, with ``"ar1"`` residuals,
+        their correlation lengths."""
+        names = [NOISE[c] for c in self.channels]
+        names += [NOISE["e"]] if self.isotropic or self.oedometer else []
+        if self.spec.residuals == "ar1":
+            names += [CORRELATION[c] for c in self.channels]
+        return tuple(names)
 
     @property
     def parameters(self) -> tuple[str, ...]:
@@ -99,7 +112,8 @@ class TriaxialAdapter:
         return np.asarray(y), np.asarray(status)
 
     def simulate(self, truth, rng):
-        """Noisy copies of the scene's tests at ``truth`` (same design, new curves)."""
+        """Noisy copies of the scene's tests at ``truth`` (same design, new curves):
+        (triaxial tests, isotropic tests, oedometer tests)."""
         y, status = self._simulate_curves([truth[n] for n in self.spec.free_in_order])
         bad = [t.name for t, s in zip(self.tests, status) if s != 0]
         if bad or not np.all(np.isfinite(y)):
@@ -108,14 +122,22 @@ class TriaxialAdapter:
         tests = [self._noisy_test(t, y[:, i, :len(t)], truth, rng)
                  for i, t in enumerate(self.tests)]
         iso = [self._noisy_isotropic(t, truth, rng) for t in self.isotropic]
-        return tests, iso
+        oed = [self._noisy_oedometer(t, truth, rng) for t in self.oedometer]
+        return tests, iso, oed
+
+    def _residual(self, channel, curve, e1, truth, rng):
+        """A residual path of the scene's residual model for one test and channel."""
+        from ..inference.triaxial import channel_scales
+
+        sd = truth[NOISE[channel]] * channel_scales(curve, np.ones(curve.size))
+        ell = truth[CORRELATION[channel]] if self.spec.residuals == "ar1" else None
+        return ou_path(e1, ell, sd, rng)
 
     def _noisy_test(self, test, curves, truth, rng):
         q, second = curves
         channel = "eps_v" if test.drained else "u"
-        q = q + truth[NOISE["q"]] * np.max(np.abs(q)) * rng.standard_normal(q.size)
-        second = second + (truth[NOISE[channel]] * np.max(np.abs(second))
-                           * rng.standard_normal(second.size))
+        q = q + self._residual("q", q, test.axial_strain, truth, rng)
+        second = second + self._residual(channel, second, test.axial_strain, truth, rng)
         other = {"eps_v": second} if test.drained else {"u_kPa": second}
         return replace(test, q_kPa=q, path=None, **other)
 
@@ -128,6 +150,22 @@ class TriaxialAdapter:
         if not np.all((e > 0) & (e < 3)):
             raise SimulationError("the truth's isotropic void ratios leave (0, 3)")
         return replace(test, e=e, path=None)
+
+    def _noisy_oedometer(self, test, truth, rng):
+        """The loading branch at the truth (anchor kept), noise on the later points;
+        written back as axial strains through the test's affine strain-to-e map."""
+        from ..inference.triaxial import oedometer_k0
+
+        theta = {**self.spec.fixed, **truth}
+        sv, strain, e_obs = (np.asarray(a, dtype=float) for a in
+                             (test.sigma_v_kPa, test.axial_strain, test.e))
+        k0 = oedometer_k0(theta, self.spec)
+        e = cm.oedometer_void_ratio(sv, sv[0], e_obs[0], k0, theta["N"], theta["lam"])
+        e[1:] += truth[NOISE["e"]] * rng.standard_normal(e.size - 1)
+        if not np.all((e > 0) & (e < 3)):
+            raise SimulationError("the truth's oedometer void ratios leave (0, 3)")
+        slope = (e_obs[-1] - e_obs[0]) / (strain[-1] - strain[0])
+        return replace(test, axial_strain=strain[0] + (e - e_obs[0]) / slope, path=None)
 
     def calibrate(self, data, sampler):
         """NUTS from the Laplace start, as ``bayesgran run`` does (without predictions)."""
@@ -147,7 +185,7 @@ class TriaxialAdapter:
         return {n: idata.posterior[n].values for n in self.parameters}
 
     def data_dataset(self, data):
-        tests, iso = data
+        tests, iso, oed = data
         width = max(len(t) for t in tests)
 
         def padded(values):
@@ -175,4 +213,9 @@ class TriaxialAdapter:
                                {"long_name": f"simulated void ratio, {t.name}", "units": "1"})
             ds[f"iso{i}_p"] = (f"iso{i}_point", np.asarray(t.p_kPa),
                                {"long_name": "mean effective stress", "units": "kPa"})
+        for i, t in enumerate(oed):
+            ds[f"oed{i}_e"] = (f"oed{i}_point", np.asarray(t.e),
+                               {"long_name": f"simulated void ratio, {t.name}", "units": "1"})
+            ds[f"oed{i}_sigma_v"] = (f"oed{i}_point", np.asarray(t.sigma_v_kPa),
+                                     {"long_name": "vertical effective stress", "units": "kPa"})
         return ds
