@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import ast
 import base64
+import json
 import math
+import os
 from html import escape
 from pathlib import Path
 
@@ -13,7 +16,8 @@ from ..inference.store import atomic_write_bytes
 from .figures import png_bytes
 from .results import ESS_MIN, RHAT_MAX
 
-__all__ = ["num", "cell", "table", "meta_value", "interval", "STAT_HEADER", "stat_cells",
+__all__ = ["num", "cell", "table", "meta_value", "readable", "display_path", "seconds",
+           "interval", "STAT_HEADER", "stat_cells",
            "flag_notes", "Figures", "Sections"]
 
 
@@ -39,11 +43,81 @@ def table(header, rows, cls: str = "") -> str:
     return f"<table{cls}><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
-def meta_value(value) -> str:
-    """A metadata value as HTML (numbers with 4 significant digits)."""
-    if isinstance(value, (float, np.floating)):
-        return num(float(value))
-    return escape(str(value))
+def seconds(value) -> str:
+    """A duration in seconds as text with its units, and in minutes above 120 s."""
+    v = float(value)
+    return f"{v:.4g} s" + (f" = {v / 60:.3g} min" if v > 120 else "")
+
+
+def display_path(path, base=None) -> str:
+    """A recorded absolute path as a reader can use it on another machine: relative to
+    ``base`` (e.g. the scene file's folder) when it lies in that folder or in one beside
+    it (``../data/x.csv``), else the file name only; relative paths as they are."""
+    path = str(path)
+    if not os.path.isabs(path):
+        return path
+    if base is not None and os.path.isabs(str(base)):
+        rel = os.path.relpath(path, str(base))
+        if rel.split(os.sep).count(os.pardir) <= 1:
+            return rel
+    return Path(path).name
+
+
+def _parsed(text: str):
+    """A stored attribute's text as the value it spells (JSON or a Python literal, as
+    ``str(dict)`` writes it), or the text itself."""
+    stripped = text.strip()
+    if stripped in ("True", "False"):
+        return stripped == "True"
+    if stripped[:1] in "{[(":
+        for parse in (json.loads, ast.literal_eval):
+            try:
+                return parse(stripped)
+            except (ValueError, SyntaxError):
+                continue
+    return text
+
+
+def readable(value, key: str = "", base=None) -> str:
+    """A run attribute as plain text: no reprs.
+
+    Booleans (and the ``complete`` flag) as yes/no, empty containers as "none", dicts
+    as ``k = v`` pairs, lists and tuples joined by commas (also when stored as their
+    text), times (keys ending in ``seconds`` or ``_time``) in s (and min), absolute
+    paths (keys naming a file, path or folder) by :func:`display_path` from ``base``,
+    numbers with 4 significant digits.
+    """
+    if isinstance(value, bytes):
+        value = value.decode()
+    if isinstance(value, str):
+        value = _parsed(value)
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, np.generic):
+        value = value.item()
+    key = key.lower()
+    if value is None:
+        return "-"
+    if isinstance(value, bool) or (key == "complete" and value in (0, 1)):
+        return "yes" if value else "no"
+    if isinstance(value, (int, float)) and (key.endswith("seconds") or key.endswith("_time")):
+        return seconds(value)
+    if isinstance(value, str) and key.endswith(("file", "path", "_dir", "folder")):
+        return display_path(value, base)
+    if isinstance(value, dict):
+        return ", ".join(f"{k} = {readable(v, str(k), base)}"
+                         for k, v in value.items()) or "none"
+    if isinstance(value, (list, tuple, set)):
+        return ", ".join(readable(v, "", base) for v in value) or "none"
+    if isinstance(value, float):
+        return num(value)
+    return str(value)
+
+
+def meta_value(value, key: str = "", base=None) -> str:
+    """A metadata value as HTML: :func:`readable` text, escaped."""
+    text = readable(value, key, base)
+    return "&mdash;" if text == "-" else escape(text)
 
 
 def interval(median: float, low: float, high: float) -> str:

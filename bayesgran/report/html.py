@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from html import escape
 from pathlib import Path
 
@@ -136,8 +137,10 @@ def _header(idata, rows, heading: str) -> str:
              and k not in ("spec_model", "spec_likelihood")]
     info += [(k, v) for k, v in post.attrs.items()  # provenance: a section of its own
              if not k.startswith(("p_unstable[", PREFIX))]
-    meta = _table(["item", "value"], [[_cell(escape(k), "name"), _cell(_meta(v), "name")]
-                                      for k, v in info], "meta")
+    base = os.path.dirname(str(post.attrs.get(f"{PREFIX}scene_file", ""))) or None
+    meta = _table(["item", "value"], [[_cell(escape(k), "name"),
+                                       _cell(_meta(v, k, base), "name")] for k, v in info],
+                  "meta")
     n_flag = sum(r.bad_rhat or r.bad_ess for r in rows)
     div = divergences(idata)
     n_div = 0 if div is None else div[0]

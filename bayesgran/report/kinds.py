@@ -96,6 +96,28 @@ def _triaxial_figures(idata, out_dir):
     return triaxial_sections(idata, out_dir)
 
 
+TRACE_ROWS = 6
+"""Quantities per trace figure; a result with more gets several figures."""
+
+
+def _traces(idata, params, out_dir: Path) -> str:
+    """Trace plots of every calibrated quantity, :data:`TRACE_ROWS` per figure
+    (``trace.png``, ``trace_2.png``, ...), with a caption naming them."""
+    chunks = [params[i:i + TRACE_ROWS] for i in range(0, len(params), TRACE_ROWS)]
+    parts = []
+    for k, names in enumerate(chunks):
+        fig = Figure(figsize=(11, 2.3 * len(names)), layout="constrained")
+        with _arviz_plotting():
+            az.plot_trace(idata, var_names=names, compact=True,
+                          axes=fig.subplots(len(names), 2, squeeze=False))
+        parts.append(_png(fig, out_dir, "trace" if k == 0 else f"trace_{k + 1}"))
+    return "".join(parts) + (
+        f"<p>Traces of all {len(params)} calibrated quantities"
+        + (f", in {len(chunks)} figures of up to {TRACE_ROWS}" if len(chunks) > 1 else "")
+        + ": " + html.escape(", ".join(params)) + ". Left: the posterior density of each "
+        "chain; right: the draws in order.</p>")
+
+
 def build_kind_report(idata, out_dir, title: str | None = None) -> Path:
     """Write ``out_dir/report.html`` (+ figures/) for a weibull, breakage_matrix, markov
     or triaxial result; returns the path of the report."""
@@ -113,12 +135,7 @@ def build_kind_report(idata, out_dir, title: str | None = None) -> Path:
                "markov": _markov_figures, "triaxial": _triaxial_figures}[kind](idata, out_dir)
     summary = az.summary(idata, var_names=params, hdi_prob=0.9)
     flagged = summary[(summary["r_hat"] > RHAT_MAX) | (summary["ess_bulk"] < ESS_MIN)]
-    names = params[:6]
-    trace_fig = Figure(figsize=(11, 2.3 * len(names)), layout="constrained")
-    with _arviz_plotting():
-        az.plot_trace(idata, var_names=names, compact=True,
-                      axes=trace_fig.subplots(len(names), 2, squeeze=False))
-    figures.append(("Traces", _png(trace_fig, out_dir, "trace")))
+    figures.append(("Traces", _traces(idata, params, out_dir)))
     divergences = int(idata.sample_stats["diverging"].sum())
     parts = [f"<h1>{html.escape(title or kind)}</h1>", status_banner(idata),
              f"<p>Scene kind: <b>{kind}</b>. Divergences: <b>{divergences}</b>"

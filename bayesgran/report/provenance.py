@@ -4,9 +4,10 @@
 from __future__ import annotations
 
 from html import escape
+from pathlib import PurePath
 
 from ..provenance import read_provenance
-from ._html import cell, table
+from ._html import cell, display_path, table
 
 __all__ = ["provenance_section", "status_banner"]
 
@@ -29,18 +30,29 @@ def status_banner(idata) -> str:
 
 
 def _rows(prov: dict) -> list[tuple[str, str]]:
-    """(item, value as HTML) rows of the provenance table."""
+    """(item, value as HTML) rows of the provenance table. Paths of the machine that ran
+    are shown relative to the scene file's folder (or as the file name), the recorded
+    absolute path in the tooltip."""
     def text(key):
         return escape(str(prov.get(key, "?")))
 
+    scene = prov.get("scene_file")
+    base = None if scene is None else PurePath(str(scene)).parent
+
+    def path(key):
+        if key not in prov:
+            return "?"
+        shown = display_path(prov[key], base if key != "working_dir" else None)
+        return f'<span title="{text(key)}">{escape(shown)}</span>'
+
     roles = [k.removeprefix("data_file_") for k in prov if k.startswith("data_file_")]
-    return [("scene file", text("scene_file")), ("scene sha256", text("scene_sha256")),
-            *((f"data: {role}", f"{text(f'data_file_{role}')}<br>sha256 "
+    return [("scene file", path("scene_file")), ("scene sha256", text("scene_sha256")),
+            *((f"data: {role}", f"{path(f'data_file_{role}')}<br>sha256 "
                f"{text(f'data_sha256_{role}')}") for role in roles),
             *((f"random seed: {k.removeprefix('seed_')}", text(k)) for k in prov
               if k.startswith("seed_")),
             ("started, ended (UTC)", f"{text('started_utc')}, {text('ended_utc')}"),
-            ("command (in folder)", f"{text('command')} ({text('working_dir')})"),
+            ("command (in folder)", f"{text('command')} ({path('working_dir')})"),
             ("platform, cores", f"{text('platform')}, {text('cpu_count')}"),
             ("versions", ", ".join(f"{escape(k.removeprefix('version_'))} {text(k)}"
                                    for k in prov if k.startswith("version_")))]
