@@ -64,9 +64,35 @@ def _check_model(scene, curves):
         raise SceneError(exc.rule, scene.path, exc.key) from None
 
 
+def _warn_uninformed(scene, data) -> set[str]:
+    """Free parameters that no data block of the scene informs, on stderr; the lines."""
+    from .inference.identifiability import format_warnings
+    from .kinds import uninformed
+
+    lines = format_warnings({"warnings": [f"{f.reason}; remedy: {f.remedy}"
+                                          for f in uninformed(scene, data)]})
+    for line in lines:
+        print(line, file=sys.stderr)
+    return set(lines)
+
+
+def _warn_findings(idata, shown: set[str]) -> None:
+    """The identifiability findings of a run (``posterior.attrs``) not ``shown`` at its
+    start, on stderr."""
+    import json
+
+    from .inference.identifiability import format_warnings
+
+    text = idata.posterior.attrs.get("identifiability")
+    for line in format_warnings(json.loads(text)) if text else ():
+        if line not in shown:
+            print(line, file=sys.stderr)
+
+
 def _cmd_validate(args):
     scene, curves = _load(args.scene)
     _check_model(scene, curves)
+    _warn_uninformed(scene, curves)
     if scene.kind != "psd":
         print(f"{scene.path}: valid; {scene.kind} scene on {scene.data_path}")
         return
@@ -85,6 +111,7 @@ def _cmd_run(args):
     if target.exists() and not args.force:
         raise ResultExistsError(f"{target} exists; pass --force to replace it")
     _check_model(scene, curves)
+    shown = _warn_uninformed(scene, curves)
     sampler = scene.sampler if not args.quiet else _quiet(scene.sampler)
     prov = provenance(scene, argv=args.command_line)
     previous = open_run(target, prov, force=args.force)
@@ -106,6 +133,7 @@ def _cmd_run(args):
                       else "failed", f"{type(exc).__name__}: {exc}")
         raise
     print(f"wrote {target}")
+    _warn_findings(idata, shown)
     if not args.no_report:
         print(f"wrote {_report(idata, out_dir, scene.description or scene.name)}")
 

@@ -20,12 +20,11 @@ def load_data(scene):
         from .io_crushing import read_crushing_csv
         return read_crushing_csv(scene.data_path)
     if scene.kind in ("triaxial", "joint_triaxial_psd"):
-        from .io_triaxial import read_isotropic_csv, read_triaxial_csv
-        iso = read_isotropic_csv(scene.isotropic_path) if scene.isotropic_path else []
+        tests, iso, oed = _triaxial_data(scene)
         if scene.kind == "triaxial":
-            return read_triaxial_csv(scene.data_path), iso
+            return tests, iso, oed
         from .io import read_sieve_csv
-        return read_triaxial_csv(scene.data_path), iso, list(read_sieve_csv(scene.psd_path))
+        return tests, iso, list(read_sieve_csv(scene.psd_path))
     if scene.kind == "breakage_matrix":
         from .evolution.matrix import read_breakage_matrices, read_mixtures
         matrices = read_breakage_matrices(scene.data_path)
@@ -45,6 +44,65 @@ def load_data(scene):
         raise SceneError(f"samples {missing} are not in {scene.data_path}; it has "
                          f"{data.samples()}", scene.path, "data.samples")
     return [data[s] for s in scene.samples]
+
+
+def _triaxial_data(scene):
+    """(triaxial tests, isotropic tests, oedometer tests), each file read with its
+    block's ``[data.format]`` (lab column names, metadata lines, cleaning)."""
+    from .io_oedometer import read_oedometer_csv
+    from .io_triaxial import read_isotropic_csv, read_triaxial_csv
+
+    formats = scene.formats or {}
+    tests = [t for path in scene.data_paths
+             for t in read_triaxial_csv(path, **formats.get("triaxial", {}))]
+    names = [t.name for t in tests]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise SceneError(f"tests {twice} appear in more than one file; each test needs its "
+                         "own name (a test column, or the file name)", scene.path, "data.path")
+    iso = (read_isotropic_csv(scene.isotropic_path, **formats.get("isotropic", {}))
+           if scene.isotropic_path else [])
+    oed = (read_oedometer_csv(scene.oedometer_path, **formats.get("oedometer", {}))
+           if scene.oedometer_path else [])
+    return tests, iso, oed
+
+
+def cleaning_records(data) -> list[dict]:
+    """The rows the readers dropped, merged or split off, over every dataset of ``data``
+    (a kind's data tuple), as JSON-able dicts (path, line, rule, action, detail); path
+    is the file's name (the provenance holds the full path and hash of every file)."""
+    from dataclasses import asdict
+    from pathlib import Path
+
+    records = []
+    for block in data if isinstance(data, tuple) else (data,):
+        for dataset in block if isinstance(block, list) else ():
+            records += [{**asdict(r), "path": Path(r.path).name if r.path else ""}
+                        for r in getattr(dataset, "cleaning", ())]
+    return records
+
+
+def uninformed(scene, data) -> list:
+    """Validate-time identifiability findings of a triaxial scene (free parameters no
+    data block informs, :func:`bayesgran.inference.identifiability.uninformed_parameters`);
+    [] for the other kinds."""
+    if scene.kind not in ("triaxial", "joint_triaxial_psd"):
+        return []
+    import numpy as np
+
+    from .inference.identifiability import b_reference, uninformed_parameters
+
+    ks = scene.kind_spec
+    tests = data[0]
+    compression = bool(data[1]) or (scene.kind == "triaxial" and bool(data[2]))
+    # the joint scene's sieve curves after the tests inform a and b directly
+    free = [n for n in ks["free"] if scene.kind == "triaxial" or n not in ("a", "b")]
+    return uninformed_parameters(
+        free, has_compression_data=compression,
+        p0_kPa=np.array([t.p0_kPa for t in tests]),
+        q_max_kPa=np.array([np.max(np.abs(t.q_kPa)) for t in tests]),
+        final_axial_strain=np.array([t.axial_strain[-1] for t in tests]),
+        b_kPa=b_reference(ks["fixed"], ks["priors"]))
 
 
 def check_model(scene, data) -> None:
@@ -84,7 +142,8 @@ def calibrate(scene, data, sampler):
                  if ks["truth_path"] else None)
         idata = calibrate_triaxial(data[0], data[1], _triaxial_spec(scene), sampler,
                                    ks["nuts_sampler"], ks["predictive_draws"], truth,
-                                   str(scene.path))
+                                   str(scene.path), oedometer=data[2])
+        _triaxial_findings(idata, scene, data)
     elif scene.kind == "joint_triaxial_psd":
         return _calibrate_joint(scene, data, sampler)
     else:
@@ -101,9 +160,26 @@ def _calibrate_joint(scene, data, sampler):
     from .inference.triaxial import read_truth
     ks = scene.kind_spec
     truth = read_truth(ks["truth_path"], ks["truth_material"]) if ks["truth_path"] else None
-    return calibrate_joint(data[0], data[1], data[2], _triaxial_spec(scene), _psd_block(scene),
-                           sampler, ks["nuts_sampler"], ks["predictive_draws"], truth,
-                           str(scene.psd_path))
+    idata = calibrate_joint(data[0], data[1], data[2], _triaxial_spec(scene),
+                            _psd_block(scene), sampler, ks["nuts_sampler"],
+                            ks["predictive_draws"], truth, str(scene.psd_path))
+    _triaxial_findings(idata, scene, data)
+    return idata
+
+
+def _triaxial_findings(idata, scene, data) -> None:
+    """The rows the readers cleaned (``cleaning``) and the identifiability findings
+    (``identifiability``) into the posterior attrs, as JSON."""
+    import json
+
+    from .inference.identifiability import identifiability_report
+    from .inference.triaxial_spec import CORRELATION, NOISE
+
+    names = [n for n in (*scene.kind_spec["free"], *NOISE.values(), *CORRELATION.values())
+             if n in idata.posterior]
+    report = identifiability_report(idata, names, uninformed=uninformed(scene, data))
+    idata.posterior.attrs.update(cleaning=json.dumps(cleaning_records(data)),
+                                 identifiability=json.dumps(report))
 
 
 def _psd_block(scene):
@@ -115,4 +191,5 @@ def _triaxial_spec(scene):
     from .inference.triaxial_spec import TriaxialSpec
     ks = scene.kind_spec
     return TriaxialSpec(free=ks["free"], fixed=ks["fixed"], priors=ks["priors"],
-                        rtol=ks["rtol"], atol=ks["atol"], max_steps=ks["max_steps"])
+                        rtol=ks["rtol"], atol=ks["atol"], max_steps=ks["max_steps"],
+                        residuals=ks["residuals"], k0=ks["k0"])

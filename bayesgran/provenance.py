@@ -60,12 +60,16 @@ def utc_iso(moment: datetime | None = None) -> str:
 
 def _scene_files(scene) -> dict[str, Path]:
     """Every data file a scene reads, by role: the scene's ``<role>_path`` fields
-    (``data``, ``isotropic``, ``mixtures``) and those of its kind spec (``truth``)."""
+    (``data``, ``isotropic``, ``oedometer``, ``mixtures``), those of its kind spec
+    (``truth``), and ``data_2``, ``data_3``, ... for a triaxial scene's further files."""
     spec = scene.kind_spec
     spec = asdict(spec) if is_dataclass(spec) else (spec if isinstance(spec, dict) else {})
     own = {f.name: getattr(scene, f.name) for f in fields(scene) if f.name != "path"}
-    return {name.removesuffix("_path"): Path(value) for name, value in {**own, **spec}.items()
-            if name.endswith("_path") and value is not None}
+    files = {name.removesuffix("_path"): Path(value) for name, value in {**own, **spec}.items()
+             if name.endswith("_path") and value is not None}
+    extra = getattr(scene, "data_paths", ())[1:]  # a triaxial scene's further test files
+    files.update({f"data_{i}": Path(value) for i, value in enumerate(extra, start=2)})
+    return files
 
 
 def _versions() -> dict[str, str]:

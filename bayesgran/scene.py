@@ -108,8 +108,8 @@ __all__ = ["Scene", "load_scene"]
 
 _SCHEMA = {
     "scene": {"name": str, "description": str, "kind": str},
-    "data": {"path": str, "samples": list, "mixtures": str, "replicates": list,
-             "isotropic": str, "psd": str},
+    "data": {"path": (str, list), "samples": list, "mixtures": str, "replicates": list,
+             "isotropic": str, "oedometer": str, "psd": str, "format": dict},
     "model": {"psd": str, "shared": list, "dmax_mm": float, "fredlund_dm_mm": float},
     "likelihood": {"kind": str, "resolution": float, "noise_per_sample": bool},
     "priors": None,  # free-form: parameter name -> prior spec, checked when the model is built
@@ -126,7 +126,7 @@ _SCHEMA = {
                "k_c": float, "infer_k_c": bool, "stress_column": str},
     "triaxial": {"free": list, "fixed": dict, "rtol": float, "atol": float, "max_steps": int,
                  "nuts_sampler": str, "predictive_draws": int, "truth_path": str,
-                 "truth_material": str},
+                 "truth_material": str, "residuals": str, "k0": float},
     "psd_after_tests": {"du": float, "dmax_mm": float, "resolution": float},
     "output": {"dir": str},
 }
@@ -150,6 +150,9 @@ _ALSO_TAKES = {"joint_triaxial_psd": ("triaxial",)}
 """Sections of another kind that a kind takes as well (a joint scene's blocks)."""
 _TRIAXIAL_KINDS = ("triaxial", "joint_triaxial_psd")
 """Kinds with the triaxial block: [triaxial], [data] isotropic, NUTS from the Laplace start."""
+RESIDUAL_DEFAULT = "iid"
+"""``[triaxial] residuals`` when a scene does not say (see
+:mod:`bayesgran.inference.triaxial`)."""
 _LAW_KEYS = {"law": str, "per_group": bool, "fixed": dict, "priors": dict,
              "lambda_initial_from_rd": bool}
 _UNITS = {"um": ("length", 1e-3), "µm": ("length", 1e-3), "mm": ("length", 1.0),
@@ -185,6 +188,9 @@ class Scene:
     replicates: tuple[str, ...] | None = None
     isotropic_path: Path | None = None
     psd_path: Path | None = None
+    data_paths: tuple[Path, ...] = ()
+    oedometer_path: Path | None = None
+    formats: dict | None = None
 
 
 def _did_you_mean(word: str, choices) -> str:
@@ -228,7 +234,12 @@ def _unit_rule(value: str, key: str) -> str | None:
             f"{name} = {converted:g}")
 
 
-def _check_value(item, want: type, path: Path, key: str) -> None:
+def _check_value(item, want: type | tuple, path: Path, key: str) -> None:
+    if isinstance(want, tuple):  # one of several types, e.g. a file or a list of files
+        if not isinstance(item, want):
+            names = " or ".join(w.__name__ for w in want)
+            raise SceneError(f"must be {names}, got {type(item).__name__} {item!r}", path, key)
+        return
     ok = isinstance(item, want) and not (want is int and isinstance(item, bool))
     if want is float and _number(item):
         ok = True
@@ -488,9 +499,15 @@ def _kind(raw: dict, path: Path) -> str:
     if kind != "breakage_matrix" and ({"mixtures", "replicates"} & set(data)):
         raise SceneError("mixtures and replicates are keys of breakage_matrix scenes", path,
                          "data")
-    if kind not in _TRIAXIAL_KINDS and "isotropic" in data:
-        raise SceneError("isotropic (compression tests) is a key of triaxial scenes", path,
-                         "data.isotropic")
+    for key in ("isotropic", "oedometer", "format"):
+        if kind not in _TRIAXIAL_KINDS and key in data:
+            raise SceneError(f"{key} is a key of triaxial scenes", path, f"data.{key}")
+    if kind == "joint_triaxial_psd" and "oedometer" in data:
+        raise SceneError("the joint triaxial + PSD model has no oedometer block yet; use a "
+                         "triaxial scene for oedometer data", path, "data.oedometer")
+    if kind not in _TRIAXIAL_KINDS and isinstance(data.get("path"), list):
+        raise SceneError("a list of data files is taken by triaxial scenes; this scene reads "
+                         "one file", path, "data.path")
     if (kind == "joint_triaxial_psd") != ("psd" in data):
         raise SceneError("a joint_triaxial_psd scene names the sieve curves after its tests, "
                          "[data] psd = \"...\" (and only such a scene)", path, "data.psd")
@@ -575,10 +592,13 @@ def _triaxial_spec(section: dict, raw: dict, path: Path) -> dict:
             "predictive_draws": int(section.get("predictive_draws", 200)),
             "truth_path": (path.parent / section["truth_path"]).resolve()
             if "truth_path" in section else None,
-            "truth_material": section.get("truth_material")}
+            "truth_material": section.get("truth_material"),
+            "residuals": section.get("residuals", RESIDUAL_DEFAULT),
+            "k0": None if "k0" not in section else float(section["k0"])}
     from .inference.triaxial_spec import TriaxialSpec
     try:
-        TriaxialSpec(free=spec["free"], fixed=spec["fixed"], priors=spec["priors"]).check(path)
+        TriaxialSpec(free=spec["free"], fixed=spec["fixed"], priors=spec["priors"],
+                     residuals=spec["residuals"], k0=spec["k0"]).check(path)
     except SceneError as exc:
         raise SceneError(exc.rule, path, exc.key) from None
     return spec
@@ -712,11 +732,81 @@ def _check_units(raw: dict, path: Path) -> None:
         _column_unit(column, "kPa", path, "markov.stress_column")
 
 
+_FORMAT_BLOCKS = ("triaxial", "isotropic", "oedometer")
+"""The data blocks of a triaxial scene whose lab layout ``[data.format.<block>]`` describes."""
+_FORMAT_KEYS = {"header_line": int, "columns": dict, "metadata": dict, "constants": dict,
+                "cleaning": dict}
+
+
+def _data_formats(data: dict, path: Path) -> dict | None:
+    """``[data.format.<block>]``: how the lab files of a block are laid out and cleaned.
+
+    Each block's table takes ``header_line`` (1-based line of the column header; the
+    ``label,value`` lines above it are metadata), ``columns`` (lab column -> canonical
+    name, or "ignore"), ``metadata`` (label of a metadata line -> canonical field),
+    ``constants`` (canonical field -> value the files do not carry, e.g. drainage) and
+    ``cleaning`` (the opt-in rules of :class:`bayesgran._table.CleaningPolicy`).
+    Returns block -> reader keyword arguments (``cleaning`` as a policy object).
+    """
+    formats = data.get("format")
+    if formats is None:
+        return None
+    from ._table import cleaning_policy
+
+    out = {}
+    for block, table in formats.items():
+        key = f"data.format.{block}"
+        if block not in _FORMAT_BLOCKS:
+            raise _unknown_key(block, _FORMAT_BLOCKS, path, key, "[data.format]")
+        if block == "oedometer" and "oedometer" not in data:
+            raise SceneError("a format for oedometer files, but no [data] oedometer file",
+                             path, key)
+        if block == "isotropic" and "isotropic" not in data:
+            raise SceneError("a format for isotropic files, but no [data] isotropic file",
+                             path, key)
+        if not isinstance(table, dict):
+            raise SceneError(f"must be a table [{key}]", path, key)
+        kwargs = {}
+        for name, value in table.items():
+            if name not in _FORMAT_KEYS:
+                raise _unknown_key(name, _FORMAT_KEYS, path, f"{key}.{name}", f"[{key}]")
+            _check_value(value, _FORMAT_KEYS[name], path, f"{key}.{name}")
+            if name in ("columns", "metadata"):
+                bad = [k for k, v in value.items() if not isinstance(v, str)]
+                if bad:
+                    raise SceneError("maps a lab name to a canonical name (both strings)",
+                                     path, f"{key}.{name}.{bad[0]}")
+            if name == "header_line":
+                _positive(value, path, f"{key}.{name}")
+            kwargs[name] = value
+        if "cleaning" in kwargs:
+            try:
+                kwargs["cleaning"] = cleaning_policy(kwargs["cleaning"])
+            except SceneError as exc:
+                raise SceneError(exc.rule, path, f"{key}.cleaning"
+                                 + (f".{exc.key}" if exc.key else "")) from None
+        out[block] = kwargs
+    return out
+
+
+def _data_paths(data: dict, path: Path) -> tuple[Path, ...]:
+    """``[data] path``: one file, or (triaxial scenes) a list of files, one test or more each."""
+    files = data["path"] if isinstance(data["path"], list) else [data["path"]]
+    files = _str_list(files, path, "data.path")
+    if not files:
+        raise SceneError("list at least one data file", path, "data.path")
+    if len(set(files)) != len(files):
+        raise SceneError(f"a file is listed twice: {list(files)}", path, "data.path")
+    return tuple((path.parent / f).resolve() for f in files)
+
+
 def _check_files(scene: Scene) -> None:
     """Every file the scene names exists (paths relative to the scene file's folder)."""
     truth = scene.kind_spec.get("truth_path") if isinstance(scene.kind_spec, dict) else None
-    for key, file in (("data.path", scene.data_path), ("data.mixtures", scene.mixtures_path),
-                      ("data.isotropic", scene.isotropic_path), ("data.psd", scene.psd_path),
+    for key, file in (*(("data.path", f) for f in scene.data_paths),
+                      ("data.mixtures", scene.mixtures_path),
+                      ("data.isotropic", scene.isotropic_path),
+                      ("data.oedometer", scene.oedometer_path), ("data.psd", scene.psd_path),
                       ("triaxial.truth_path", truth)):
         if file is not None and not file.is_file():
             what = "is a folder, not a file" if file.is_dir() else "not found"
@@ -751,9 +841,13 @@ def load_scene(path) -> Scene:
     _check_units(raw, path)
     name = raw.get("scene", {}).get("name", path.stem)
     data = raw["data"]
+    data_paths = _data_paths(data, path)
     scene = Scene(
         path=path, name=name, description=raw.get("scene", {}).get("description", ""),
-        data_path=(path.parent / data["path"]).resolve(),
+        data_path=data_paths[0], data_paths=data_paths,
+        oedometer_path=(path.parent / data["oedometer"]).resolve() if "oedometer" in data
+        else None,
+        formats=_data_formats(data, path),
         samples=_samples(data, path),
         spec=spec, sampler=_sampler(raw, path, scene_kind), compare=compare,
         output_dir=Path(raw.get("output", {}).get("dir", Path("reports") / name)),

@@ -56,7 +56,7 @@ def study_design(scene_file: str):
     from bayesgran.scene import load_scene
 
     scene = load_scene(scene_file)
-    tests, iso = load_data(scene)
+    tests, iso, _ = load_data(scene)
     return scene, tests, iso
 
 

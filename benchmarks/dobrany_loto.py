@@ -1,0 +1,165 @@
+"""Leave-one-test-out validation of the residual models on measured data (issue 13).
+
+Scene ``models/dobrany_triaxial.toml`` (Dobrany sand: three drained triaxial tests at
+50/100/200 kPa and one oedometer test). For each residual model (``iid``, ``ar1``) and
+each triaxial test k:
+
+1. calibrate on the other two tests and the oedometer test;
+2. predict test k at its recorded axial strains (its e at the start of shear and p0 are
+   the lab's; the parameters are the posterior draws);
+3. coverage: the share of its measured points (q and eps_v) inside the 90 % posterior
+   predictive band (model + residual);
+4. exact LOTO elpd of test k: ``log mean_s p(y_k | theta_s)``, with ``p`` the joint density
+   of all its points under the residual model (for ar1 the Ornstein-Uhlenbeck density,
+   which is not a product of the pointwise terms of iid noise).
+
+Then both residual models are calibrated on everything, and the 90 % interval widths of
+e_cs_ref, M and n are set side by side. The sampler settings are the scene's unless
+``--draws/--tune/--chains`` are given (the held-out fits are a comparison of residual
+models, run with the same settings for both).
+
+Output: reports/bench/dobrany_loto.json and dobrany_loto.md (the tables), and the
+posterior of every fit in reports/bench/dobrany_loto/ (``<model>_<heldout>.nc``).
+Usage: python benchmarks/dobrany_loto.py [--models iid,ar1] [--draws 300 --tune 300
+--chains 2] [--skip-full]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.special import logsumexp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _benchutil import OUT_DIR, REPO, run_info, write_json, write_text
+
+from bayesgran.inference import triaxial as tx
+from bayesgran.inference.store import write_netcdf
+from bayesgran.kinds import _triaxial_spec, load_data
+from bayesgran.scene import load_scene
+
+SCENE = REPO / "models" / "dobrany_triaxial.toml"
+WIDTH_PARAMS = ("e_cs_ref", "M", "n")
+
+
+def fit(tests, iso, oed, spec, sampler):
+    """Posterior (with pointwise log-likelihood) of the programme; wall seconds."""
+    start = time.perf_counter()
+    prog = tx.programme(tests, iso, oed)
+    model = tx.build_triaxial_model(prog, spec)
+    idata = tx.sample_triaxial(model, sampler, "pymc", tx.isotropic_fit(prog, spec))
+    return idata, time.perf_counter() - start
+
+
+def heldout_scores(idata, test, spec, n_draws: int) -> dict:
+    """Coverage of the 90 % predictive band and exact elpd of one held-out test."""
+    prog = tx.programme([test])
+    pred = tx.predict_at_points(idata, prog, spec, n_draws=n_draws, seed=1)
+    mask = prog.mask[0]
+    out = {"points": int(mask.sum())}
+    inside = []
+    for channel, observed in (("q", prog.q[0]), ("second", prog.second[0])):
+        rep = np.asarray(pred[f"{channel}_rep"]).reshape(-1, *prog.mask.shape)[:, 0, mask]
+        lo, hi = np.quantile(rep, [0.05, 0.95], axis=0)
+        ok = (observed[mask] >= lo) & (observed[mask] <= hi)
+        inside.append(ok)
+        out[f"coverage90_{channel}"] = float(ok.mean())
+        model_curve = np.asarray(pred[channel]).reshape(-1, *prog.mask.shape)[:, 0, mask]
+        mlo, mhi = np.quantile(model_curve, [0.05, 0.95], axis=0)
+        out[f"model_band90_{channel}"] = float(((observed[mask] >= mlo)
+                                                 & (observed[mask] <= mhi)).mean())
+    out["coverage90"] = float(np.concatenate(inside).mean())
+    logdens = np.asarray(tx.test_log_density(idata, prog, spec, n_draws=n_draws))[:, 0]
+    finite = np.isfinite(logdens)
+    out["elpd"] = float(logsumexp(logdens[finite]) - np.log(finite.sum()))
+    out["draws_failed"] = int((~finite).sum())
+    return out
+
+
+def widths(idata) -> dict:
+    post = idata.posterior
+    return {n: dict(zip(("q05", "q50", "q95"),
+                        np.quantile(post[n].values, [0.05, 0.5, 0.95]).tolist()))
+            for n in WIDTH_PARAMS}
+
+
+def markdown(result: dict) -> str:
+    lines = ["# Leave-one-test-out validation on Dobrany sand (measured)", "",
+             f"Sampler: {result['sampler']}; predictive draws per held-out test: "
+             f"{result['n_draws']}.", "",
+             "| residuals | held-out test | points | 90 % band holds (q, eps_v, both) | "
+             "model-curve band holds (q, eps_v) | elpd | fit s |",
+             "|---|---|---|---|---|---|---|"]
+    for model, folds in result["loto"].items():
+        for name, r in folds.items():
+            lines.append(
+                f"| {model} | {name} | {r['points']} | {r['coverage90_q']:.2f}, "
+                f"{r['coverage90_second']:.2f}, **{r['coverage90']:.2f}** | "
+                f"{r['model_band90_q']:.2f}, {r['model_band90_second']:.2f} | "
+                f"{r['elpd']:.1f} | {r['fit_seconds']:.0f} |")
+    lines += ["", "| residuals | total LOTO elpd | mean 90 % coverage |", "|---|---|---|"]
+    for model, folds in result["loto"].items():
+        elpd = sum(r["elpd"] for r in folds.values())
+        cov = np.mean([r["coverage90"] for r in folds.values()])
+        lines.append(f"| {model} | {elpd:.1f} | {cov:.2f} |")
+    if result.get("full"):
+        lines += ["", "Full calibration (all tests), 90 % intervals:", "",
+                  "| parameter | " + " | ".join(result["full"]) + " |",
+                  "|---|" + "---|" * len(result["full"])]
+        for n in WIDTH_PARAMS:
+            cells = []
+            for model, r in result["full"].items():
+                w = r["widths"][n]
+                cells.append(f"{w['q50']:.4g} [{w['q05']:.4g}, {w['q95']:.4g}] "
+                             f"(width {w['q95'] - w['q05']:.3g})")
+            lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--models", default="iid,ar1")
+    ap.add_argument("--draws", type=int)
+    ap.add_argument("--tune", type=int)
+    ap.add_argument("--chains", type=int)
+    ap.add_argument("--n-draws", type=int, default=200, help="predictive draws per test")
+    ap.add_argument("--skip-full", action="store_true")
+    args = ap.parse_args(argv)
+    scene = load_scene(SCENE)
+    tests, iso, oed = load_data(scene)
+    changes = {k: getattr(args, k) for k in ("draws", "tune", "chains") if getattr(args, k)}
+    sampler = dataclasses.replace(scene.sampler, progressbar=False, **changes)
+    out_dir = OUT_DIR / "dobrany_loto"
+    result = {"run": run_info(), "scene": str(SCENE.relative_to(REPO)),
+              "sampler": f"{sampler.chains} chains x {sampler.draws} draws after "
+                         f"{sampler.tune} tuning steps", "n_draws": args.n_draws,
+              "loto": {}, "full": {}}
+    for model in args.models.split(","):
+        spec = dataclasses.replace(_triaxial_spec(scene), residuals=model)
+        result["loto"][model] = {}
+        for k, held in enumerate(tests):
+            rest = [t for i, t in enumerate(tests) if i != k]
+            idata, seconds = fit(rest, iso, oed, spec, sampler)
+            write_netcdf(idata, out_dir / f"{model}_without_{held.name}.nc", force=True)
+            scores = heldout_scores(idata, held, spec, args.n_draws)
+            scores["fit_seconds"] = seconds
+            result["loto"][model][held.name] = scores
+            print(model, held.name, scores, flush=True)
+            write_json(OUT_DIR / "dobrany_loto.json", result)
+        if not args.skip_full:
+            idata, seconds = fit(tests, iso, oed, spec, sampler)
+            write_netcdf(idata, out_dir / f"{model}_all.nc", force=True)
+            result["full"][model] = {"widths": widths(idata), "fit_seconds": seconds}
+            write_json(OUT_DIR / "dobrany_loto.json", result)
+    write_text(OUT_DIR / "dobrany_loto.md", markdown(result))
+    print(markdown(result))
+
+
+if __name__ == "__main__":
+    main()
