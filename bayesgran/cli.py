@@ -103,6 +103,7 @@ def _cmd_validate(args):
 def _cmd_run(args):
     from .inference.store import close_run, open_run, write_netcdf
     from .interrupt import interrupted, interruptible
+    from .kinds import cleaning_records
     from .provenance import provenance, stamp
 
     scene, curves = _load(args.scene)
@@ -114,6 +115,10 @@ def _cmd_run(args):
     shown = _warn_uninformed(scene, curves)
     sampler = scene.sampler if not args.quiet else _quiet(scene.sampler)
     prov = provenance(scene, argv=args.command_line)
+    cleaned = cleaning_records(curves)
+    if cleaned:  # what the readers' cleaning did to the data, in the provenance too
+        prov["data_cleaning"] = "; ".join(
+            f"{r['path']} line {r['line']}: {r['action']} ({r['rule']})" for r in cleaned)
     previous = open_run(target, prov, force=args.force)
     if previous:
         print(f"bayesgran: warning: {previous}", file=sys.stderr)

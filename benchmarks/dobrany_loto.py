@@ -18,10 +18,11 @@ e_cs_ref, M and n are set side by side. The sampler settings are the scene's unl
 ``--draws/--tune/--chains`` are given (the held-out fits are a comparison of residual
 models, run with the same settings for both).
 
-Output: reports/bench/dobrany_loto.json and dobrany_loto.md (the tables), and the
-posterior of every fit in reports/bench/dobrany_loto/ (``<model>_<heldout>.nc``).
+Output: reports/bench/dobrany_loto_<model>.json (per residual model) and
+dobrany_loto.md (the tables of both), and the posterior of every fit in
+reports/bench/dobrany_loto/ (``<model>_without_<test>.nc``, ``<model>_all.nc``).
 Usage: python benchmarks/dobrany_loto.py [--models iid,ar1] [--draws 300 --tune 300
---chains 2] [--skip-full]
+--chains 2] [--skip-full] [--table-only]
 """
 
 from __future__ import annotations
@@ -122,15 +123,49 @@ def markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _result_path(model: str) -> Path:
+    return OUT_DIR / f"dobrany_loto_{model}.json"
+
+
+def combined(models) -> dict:
+    """The per-model result files of this benchmark merged (one table for all)."""
+    import json
+
+    merged = {"loto": {}, "full": {}}
+    for model in models:
+        path = _result_path(model)
+        if not path.is_file():
+            continue
+        part = json.loads(path.read_text())
+        merged["loto"].update(part["loto"])
+        merged["full"].update(part["full"])
+        merged.update({k: part[k] for k in ("sampler", "n_draws")})
+    return merged
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--models", default="iid,ar1")
+    ap.add_argument("--models", default="iid,ar1",
+                    help="residual models to run (each writes dobrany_loto_<model>.json; "
+                         "run two in two processes to use both cores between samplings)")
     ap.add_argument("--draws", type=int)
     ap.add_argument("--tune", type=int)
     ap.add_argument("--chains", type=int)
     ap.add_argument("--n-draws", type=int, default=200, help="predictive draws per test")
     ap.add_argument("--skip-full", action="store_true")
+    ap.add_argument("--table-only", action="store_true",
+                    help="write dobrany_loto.md from the result files, run nothing")
     args = ap.parse_args(argv)
+    if not args.table_only:
+        for model in args.models.split(","):
+            run_model(model, args)
+    table = markdown(combined(("iid", "ar1")))
+    write_text(OUT_DIR / "dobrany_loto.md", table)
+    print(table)
+
+
+def run_model(model: str, args) -> None:
+    """The held-out fits (and the full fit) of one residual model."""
     scene = load_scene(SCENE)
     tests, iso, oed = load_data(scene)
     changes = {k: getattr(args, k) for k in ("draws", "tune", "chains") if getattr(args, k)}
@@ -139,26 +174,22 @@ def main(argv=None) -> None:
     result = {"run": run_info(), "scene": str(SCENE.relative_to(REPO)),
               "sampler": f"{sampler.chains} chains x {sampler.draws} draws after "
                          f"{sampler.tune} tuning steps", "n_draws": args.n_draws,
-              "loto": {}, "full": {}}
-    for model in args.models.split(","):
-        spec = dataclasses.replace(_triaxial_spec(scene), residuals=model)
-        result["loto"][model] = {}
-        for k, held in enumerate(tests):
-            rest = [t for i, t in enumerate(tests) if i != k]
-            idata, seconds = fit(rest, iso, oed, spec, sampler)
-            write_netcdf(idata, out_dir / f"{model}_without_{held.name}.nc", force=True)
-            scores = heldout_scores(idata, held, spec, args.n_draws)
-            scores["fit_seconds"] = seconds
-            result["loto"][model][held.name] = scores
-            print(model, held.name, scores, flush=True)
-            write_json(OUT_DIR / "dobrany_loto.json", result)
-        if not args.skip_full:
-            idata, seconds = fit(tests, iso, oed, spec, sampler)
-            write_netcdf(idata, out_dir / f"{model}_all.nc", force=True)
-            result["full"][model] = {"widths": widths(idata), "fit_seconds": seconds}
-            write_json(OUT_DIR / "dobrany_loto.json", result)
-    write_text(OUT_DIR / "dobrany_loto.md", markdown(result))
-    print(markdown(result))
+              "loto": {model: {}}, "full": {}}
+    spec = dataclasses.replace(_triaxial_spec(scene), residuals=model)
+    for k, held in enumerate(tests):
+        rest = [t for i, t in enumerate(tests) if i != k]
+        idata, seconds = fit(rest, iso, oed, spec, sampler)
+        write_netcdf(idata, out_dir / f"{model}_without_{held.name}.nc", force=True)
+        scores = heldout_scores(idata, held, spec, args.n_draws)
+        scores["fit_seconds"] = seconds
+        result["loto"][model][held.name] = scores
+        print(model, held.name, scores, flush=True)
+        write_json(_result_path(model), result)
+    if not args.skip_full:
+        idata, seconds = fit(tests, iso, oed, spec, sampler)
+        write_netcdf(idata, out_dir / f"{model}_all.nc", force=True)
+        result["full"][model] = {"widths": widths(idata), "fit_seconds": seconds}
+        write_json(_result_path(model), result)
 
 
 if __name__ == "__main__":

@@ -180,7 +180,9 @@ def test_report_shape_warnings_and_remedies():
 
 def test_remedies():
     assert remedy(["H0", "G0"]).startswith("fix G0 (e.g. from a bender-element")
-    assert remedy(["N", "lam"]) == remedy(["lam", "M"]) == "add an isotropic or oedometer test"
+    assert remedy(["N", "lam"]) == remedy(["lam", "M"])
+    assert remedy(["N", "lam"]).startswith("add an isotropic or oedometer test")
+    assert "sigma^2/ell" in remedy(["sigma_q", "ell_q"])
     assert "joint_triaxial_psd" in remedy(["a", "e_cs_ref"])
     assert "product or ratio" in remedy(["M", "n"])
     assert "another p0" in remedy(["n"])

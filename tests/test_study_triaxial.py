@@ -187,24 +187,24 @@ def test_oedometer_replicate_keeps_the_anchor_and_follows_the_k0_line():
 
 @pytest.mark.slow
 def test_ar1_recovery_runs_end_to_end_on_a_tiny_design():
-    """Machinery, not coverage: 2 replicates of a 13-point drained test with G0, H0,
-    the two noise sds and the two correlation lengths free (OU residuals)."""
+    """Machinery, not coverage (that is the full study of models/recover_dobrany_ar1.toml):
+    one replicate of a 13-point drained test with G0, H0, the two noise sds and the two
+    correlation lengths free (OU residuals), simulated from a prior draw and calibrated
+    (~3 CPU minutes, most of it the Laplace start)."""
     from bayesgran.inference.calibrate import SamplerSettings
 
     adapter = _ar1_adapter()
     rng = np.random.default_rng(7)
-    truths = adapter.draw_prior(rng, 2)
-    for k in range(2):
-        truth = {n: float(v[k]) for n, v in truths.items()}
-        data = adapter.simulate(truth, rng)
-        sampler = SamplerSettings(draws=40, tune=40, chains=1, cores=1, progressbar=False,
-                                  random_seed=11 + k)
-        idata = adapter.calibrate(data, sampler)
-        draws = adapter.posterior_draws(idata)
-        assert set(draws) == set(adapter.parameters)
-        assert set(idata.log_likelihood.data_vars) == {"q_obs", "eps_v_obs"}
-        assert idata.log_likelihood["q_obs"].shape[-1] == len(adapter.tests[0])
-        for name in ("G0", "H0"):                    # within the posterior's reach
-            post = draws[name]
-            assert abs(np.log(post.mean() / truth[name])) < 4 * np.log(post).std() + 0.05
-        assert idata.posterior.attrs["simulation_failures_total"] == 0
+    truth = {n: float(v[0]) for n, v in adapter.draw_prior(rng, 1).items()}
+    data = adapter.simulate(truth, rng)
+    sampler = SamplerSettings(draws=40, tune=40, chains=1, cores=1, progressbar=False,
+                              random_seed=11)
+    idata = adapter.calibrate(data, sampler)
+    draws = adapter.posterior_draws(idata)
+    assert set(draws) == set(adapter.parameters)
+    assert set(idata.log_likelihood.data_vars) == {"q_obs", "eps_v_obs"}
+    assert idata.log_likelihood["q_obs"].shape[-1] == len(adapter.tests[0])
+    for name in ("G0", "H0"):                    # within the posterior's reach
+        post = draws[name]
+        assert abs(np.log(post.mean() / truth[name])) < 4 * np.log(post).std() + 0.05
+    assert idata.posterior.attrs["simulation_failures_total"] == 0

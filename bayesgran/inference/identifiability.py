@@ -69,7 +69,10 @@ _REMEDIES = {
                              "reparameterise as G0*H0",
     frozenset({"G0", "mu"}): "fix mu (Poisson ratio, e.g. from lateral strain or the "
                              "literature) or G0 from a small-strain test",
-    frozenset({"lam", "N"}): "add an isotropic or oedometer test",
+    frozenset({"lam", "N"}): "add an isotropic or oedometer test, or, where there is one, "
+                             "one over a wider stress range (a single compression curve "
+                             "over 1-2 log cycles fixes the line's local slope and position, "
+                             "so N and lam together)",
     frozenset({"a", "b"}): "fix a and b or add the PSD after the tests (joint_triaxial_psd)",
 }
 _ONE = {"G0": "fix G0 (e.g. from a bender-element or small-strain test)",
@@ -89,6 +92,11 @@ def remedy(params: Iterable[str]) -> str:
     params = frozenset(params)
     if params in _REMEDIES:
         return _REMEDIES[params]
+    if {p for p in params if p.startswith("sigma_")} and {p for p in params
+                                                          if p.startswith("ell_")}:
+        return ("none needed for the model parameters: on a curve a few correlation "
+                "lengths long the data fix sigma^2/ell of an Ornstein-Uhlenbeck residual "
+                "(Ying 1991), not each, so the two trade off; more tests narrow both")
     for group in _INHERITED:
         if params & group:
             return _REMEDIES[group]
