@@ -70,6 +70,25 @@ an optional model comparison and the output folder::
     [output]
     dir = "reports/demo"               # relative to the working directory
 
+A triaxial scene (``kind = "triaxial"``, see ``models/dobrany_triaxial.toml``) reads lab
+files as delivered::
+
+    [data]
+    path = ["../data/lab/CID_1.csv", "../data/lab/CID_2.csv"]   # one test or more each
+    oedometer = "../data/lab/OED_1.csv"          # or isotropic = "..." (e - p data)
+    [data.format.triaxial]                       # also [data.format.oedometer|isotropic]
+    header_line = 2                              # label,value metadata lines above it
+    columns = { "q [kPa]" = "q_kPa", "epax [%]" = "axial_strain_pct" }
+    metadata = { "void ratio at start of shear" = "e_shear" }
+    constants = { drainage = "drained" }
+    cleaning = { merge_repeated = true, backward_tolerance = 0.002 }  # file units
+
+    [triaxial]
+    free = ["G0", "lam", "M", "N", "e_cs_ref", "m", "d0", "n", "H0"]
+    fixed = { mu = 0.2, a = 1.0, b = 5408.0 }
+    residuals = "ar1"                  # or "iid" (default: RESIDUAL_DEFAULT)
+    k0 = 0.45                          # oedometer K0; default Jaky's 1 - sin phi_cs from M
+
 Every key is checked before anything runs; a mistake is reported with the file and the
 dotted key, at any depth (``priors.kappa_p.sigma``, ``evolution.lambda_p.fixed.w_ref``):
 an unknown key (with the closest valid one), a data file that does not exist, a prior
@@ -150,9 +169,14 @@ _ALSO_TAKES = {"joint_triaxial_psd": ("triaxial",)}
 """Sections of another kind that a kind takes as well (a joint scene's blocks)."""
 _TRIAXIAL_KINDS = ("triaxial", "joint_triaxial_psd")
 """Kinds with the triaxial block: [triaxial], [data] isotropic, NUTS from the Laplace start."""
-RESIDUAL_DEFAULT = "iid"
+RESIDUAL_DEFAULT = "ar1"
 """``[triaxial] residuals`` when a scene does not say (see
-:mod:`bayesgran.inference.triaxial`)."""
+:mod:`bayesgran.inference.triaxial`): chosen on the measured Dobrany sand by exact
+leave-one-test-out (``benchmarks/dobrany_loto.py``, ``reports/bench/dobrany_loto.md``),
+where the held-out tests' log density is thousands of nats higher than with independent
+noise and the predictive bands hold more of the held-out points. The synthetic scenes,
+whose data have independent noise, say ``residuals = "iid"``. A library caller's
+:class:`~bayesgran.inference.triaxial_spec.TriaxialSpec` keeps ``"iid"`` unless told."""
 _LAW_KEYS = {"law": str, "per_group": bool, "fixed": dict, "priors": dict,
              "lambda_initial_from_rd": bool}
 _UNITS = {"um": ("length", 1e-3), "µm": ("length", 1e-3), "mm": ("length", 1.0),

@@ -44,6 +44,7 @@ isotropic = "{DATA}/changhe_rockfill_isotropic.csv"
 [triaxial]
 free = ["G0", "M", "H0"]
 fixed = {{ {_FIXED} }}
+residuals = "iid"
 """
 """Three free parameters of the Changhe rockfill programme; ends inside ``[triaxial]``."""
 TRUTH = f"""truth_path = "{DATA}/triaxial_truth.csv"

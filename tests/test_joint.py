@@ -163,6 +163,7 @@ isotropic = "{DATA}/changhe_rockfill_isotropic.csv"
 psd = "{DATA}/changhe_rockfill_psd_after_tests.csv"
 [triaxial]
 free = ["M", "b"]
+residuals = "iid"
 [triaxial.fixed]
 G0 = 400.0
 mu = 0.1

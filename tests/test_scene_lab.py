@@ -119,7 +119,7 @@ def test_missing_listed_file_and_duplicate_test_names(tmp_path):
 
 
 def test_unknown_residual_model_is_refused(tmp_path):
-    text = TRIAXIAL + 'residuals = "ar2"\n'
+    text = TRIAXIAL.replace('residuals = "iid"', 'residuals = "ar2"')
     with pytest.raises(SceneError) as err:
         load_scene(write_scene(tmp_path, text))
     assert err.value.key == "triaxial.residuals" and "ar1" in str(err.value)

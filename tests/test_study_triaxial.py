@@ -95,7 +95,7 @@ def test_one_triaxial_replicate_is_simulated_calibrated_and_written(tmp_path):
     scene_file = tmp_path / "tiny.toml"
     scene_file.write_text(
         '[scene]\nname = "tiny"\nkind = "triaxial"\n[data]\npath = "d1200.csv"\n'
-        '[triaxial]\nfree = ["G0", "H0"]\nfixed = { mu = 0.10, lam = 0.2, M = 1.59, '
+        '[triaxial]\nresiduals = "iid"\nfree = ["G0", "H0"]\nfixed = { mu = 0.10, lam = 0.2, M = 1.59, '
         'N = 2.05, e_cs_ref = 0.59, a = 1.0, b = 1055.0, m = 0.3, d0 = 1.5, n = 1.0 }\n'
         '[priors]\nG0 = { dist = "LogNormal", mu = 5.99, sigma = 0.2 }\n'
         'H0 = { dist = "LogNormal", mu = -1.05, sigma = 0.2 }\n'
