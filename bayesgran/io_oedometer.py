@@ -17,8 +17,10 @@ see :mod:`bayesgran._table`):
   along the loading branch.
 * ``axial_strain`` (fraction, dh/h0, compression positive) or ``axial_strain_pct``
   (percent), required, exactly one.
-* ``e0``: void ratio at the first loading reading, in (0, 3), required, one value per
-  test (a column, a metadata line mapped to ``e0`` or a constant).
+* ``e0``: void ratio at zero axial strain (the specimen height h0 that dh/h0 refers
+  to; the first loading reading when its strain is 0, as in most lab sheets), in
+  (0, 3), required, one value per test (a column, a metadata line mapped to ``e0`` or
+  a constant). A first reading with a seating strain has ``e = e0 - (1 + e0) eps``.
 * ``test``: label of the test a row belongs to; without it the file is one test named
   after the file stem.
 
@@ -68,7 +70,7 @@ class OedometerTest:
     axial_strain : numpy.ndarray
         Axial strain dh/h0 of the loading branch, fraction, compression positive.
     e0 : float
-        Void ratio at the first loading reading.
+        Void ratio at zero axial strain (height h0).
     unloading_sigma_v_kPa, unloading_axial_strain : numpy.ndarray
         The branch after the maximum stress (empty unless ``split_unloading``).
     metadata : dict
@@ -139,7 +141,7 @@ def read_oedometer_csv(path: str | os.PathLike, columns: Mapping[str, str] | Non
     strain = t.require("axial_strain", "axial_strain_pct")
     t.require("sigma_v_kpa")
     if not t.has("e0"):
-        t.add("missing e0 (void ratio at the first loading reading): give an e0 column, "
+        t.add("missing e0 (void ratio at zero axial strain, height h0): give an e0 column, "
               "a metadata line mapped to e0, or constants e0", t.header_line, "e0")
     t.check()
     stem = os.path.splitext(os.path.basename(t.path))[0]

@@ -173,10 +173,10 @@ def _triaxial_findings(idata, scene, data) -> None:
     import json
 
     from .inference.identifiability import identifiability_report
-    from .inference.triaxial_spec import CORRELATION, NOISE
+    from .inference.triaxial_spec import CORRELATION, NOISE, TEST_EFFECT
 
-    names = [n for n in (*scene.kind_spec["free"], *NOISE.values(), *CORRELATION.values())
-             if n in idata.posterior]
+    names = [n for n in (*scene.kind_spec["free"], *NOISE.values(), *CORRELATION.values(),
+                         *TEST_EFFECT.values()) if n in idata.posterior]
     report = identifiability_report(idata, names, uninformed=uninformed(scene, data))
     idata.posterior.attrs.update(cleaning=json.dumps(cleaning_records(data)),
                                  identifiability=json.dumps(report))
@@ -192,4 +192,5 @@ def _triaxial_spec(scene):
     ks = scene.kind_spec
     return TriaxialSpec(free=ks["free"], fixed=ks["fixed"], priors=ks["priors"],
                         rtol=ks["rtol"], atol=ks["atol"], max_steps=ks["max_steps"],
-                        residuals=ks["residuals"], k0=ks["k0"])
+                        residuals=ks["residuals"], k0=ks["k0"],
+                        test_effects=ks["test_effects"])

@@ -88,6 +88,7 @@ files as delivered::
     fixed = { mu = 0.2, a = 1.0, b = 5408.0 }
     residuals = "ar1"                  # or "iid" (default: RESIDUAL_DEFAULT)
     k0 = 0.45                          # oedometer K0; default Jaky's 1 - sin phi_cs from M
+    test_effects = true                # a scale factor per test and channel (default false)
 
 Every key is checked before anything runs; a mistake is reported with the file and the
 dotted key, at any depth (``priors.kappa_p.sigma``, ``evolution.lambda_p.fixed.w_ref``):
@@ -145,7 +146,8 @@ _SCHEMA = {
                "k_c": float, "infer_k_c": bool, "stress_column": str},
     "triaxial": {"free": list, "fixed": dict, "rtol": float, "atol": float, "max_steps": int,
                  "nuts_sampler": str, "predictive_draws": int, "truth_path": str,
-                 "truth_material": str, "residuals": str, "k0": float},
+                 "truth_material": str, "residuals": str, "k0": float,
+                 "test_effects": bool},
     "psd_after_tests": {"du": float, "dmax_mm": float, "resolution": float},
     "output": {"dir": str},
 }
@@ -618,11 +620,13 @@ def _triaxial_spec(section: dict, raw: dict, path: Path) -> dict:
             if "truth_path" in section else None,
             "truth_material": section.get("truth_material"),
             "residuals": section.get("residuals", RESIDUAL_DEFAULT),
-            "k0": None if "k0" not in section else float(section["k0"])}
+            "k0": None if "k0" not in section else float(section["k0"]),
+            "test_effects": bool(section.get("test_effects", False))}
     from .inference.triaxial_spec import TriaxialSpec
     try:
         TriaxialSpec(free=spec["free"], fixed=spec["fixed"], priors=spec["priors"],
-                     residuals=spec["residuals"], k0=spec["k0"]).check(path)
+                     residuals=spec["residuals"], k0=spec["k0"],
+                     test_effects=spec["test_effects"]).check(path)
     except SceneError as exc:
         raise SceneError(exc.rule, path, exc.key) from None
     return spec

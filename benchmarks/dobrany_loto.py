@@ -1,8 +1,9 @@
 """Leave-one-test-out validation of the residual models on measured data (issue 13).
 
 Scene ``models/dobrany_triaxial.toml`` (Dobrany sand: three drained triaxial tests at
-50/100/200 kPa and one oedometer test). For each residual model (``iid``, ``ar1``) and
-each triaxial test k:
+50/100/200 kPa and one oedometer test). For each residual model (:data:`MODELS`:
+``iid``, ``ar1``, and ``ar1_test``, AR(1) residuals under a scale factor per test and
+channel, ``TriaxialSpec.test_effects``) and each triaxial test k:
 
 1. calibrate on the other two tests and the oedometer test;
 2. predict test k at its recorded axial strains (its e at the start of shear and p0 are
@@ -11,7 +12,8 @@ each triaxial test k:
    predictive band (model + residual);
 4. exact LOTO elpd of test k: ``log mean_s p(y_k | theta_s)``, with ``p`` the joint density
    of all its points under the residual model (for ar1 the Ornstein-Uhlenbeck density,
-   which is not a product of the pointwise terms of iid noise).
+   which is not a product of the pointwise terms of iid noise; with test effects the
+   held-out test's own effect integrated out over its population, N(0, tau^2)).
 
 Then both residual models are calibrated on everything, and the 90 % interval widths of
 e_cs_ref, M and n are set side by side. The sampler settings are the scene's unless
@@ -21,8 +23,8 @@ models, run with the same settings for both).
 Output: reports/bench/dobrany_loto_<model>.json (per residual model) and
 dobrany_loto.md (the tables of both), and the posterior of every fit in
 reports/bench/dobrany_loto/ (``<model>_without_<test>.nc``, ``<model>_all.nc``).
-Usage: python benchmarks/dobrany_loto.py [--models iid,ar1] [--draws 300 --tune 300
---chains 2] [--skip-full] [--table-only]
+Usage: python benchmarks/dobrany_loto.py [--models iid,ar1,ar1_test] [--draws 300
+--tune 300 --chains 2] [--skip-full] [--table-only]
 """
 
 from __future__ import annotations
@@ -47,6 +49,8 @@ from bayesgran.scene import load_scene
 
 SCENE = REPO / "models" / "dobrany_triaxial.toml"
 WIDTH_PARAMS = ("e_cs_ref", "M", "n")
+MODELS = {"iid": ("iid", False), "ar1": ("ar1", False), "ar1_test": ("ar1", True)}
+"""Residual model name -> (TriaxialSpec.residuals, TriaxialSpec.test_effects)."""
 
 
 def fit(tests, iso, oed, spec, sampler):
@@ -145,7 +149,7 @@ def combined(models) -> dict:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--models", default="iid,ar1",
+    ap.add_argument("--models", default=",".join(MODELS),
                     help="residual models to run (each writes dobrany_loto_<model>.json; "
                          "run two in two processes to use both cores between samplings)")
     ap.add_argument("--draws", type=int)
@@ -159,7 +163,7 @@ def main(argv=None) -> None:
     if not args.table_only:
         for model in args.models.split(","):
             run_model(model, args)
-    table = markdown(combined(("iid", "ar1")))
+    table = markdown(combined(tuple(MODELS)))
     write_text(OUT_DIR / "dobrany_loto.md", table)
     print(table)
 
@@ -175,7 +179,9 @@ def run_model(model: str, args) -> None:
               "sampler": f"{sampler.chains} chains x {sampler.draws} draws after "
                          f"{sampler.tune} tuning steps", "n_draws": args.n_draws,
               "loto": {model: {}}, "full": {}}
-    spec = dataclasses.replace(_triaxial_spec(scene), residuals=model)
+    residuals, test_effects = MODELS[model]
+    spec = dataclasses.replace(_triaxial_spec(scene), residuals=residuals,
+                               test_effects=test_effects)
     for k, held in enumerate(tests):
         rest = [t for i, t in enumerate(tests) if i != k]
         idata, seconds = fit(rest, iso, oed, spec, sampler)

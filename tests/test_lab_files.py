@@ -220,6 +220,13 @@ def test_oedometer_small_file_with_test_column_and_reloading(tmp_path):
     assert b.name == "B" and b.e0 == 0.7 and b.unloading_sigma_v_kPa.size == 0
 
 
+def test_oedometer_e0_is_at_zero_strain_so_a_seating_strain_lowers_the_first_e(tmp_path):
+    path = write(tmp_path, "sigma_v_kPa,axial_strain", "5,0.004", "20,0.01", "40,0.02")
+    (test,) = read_oedometer_csv(path, constants={"e0": 0.75})
+    np.testing.assert_allclose(test.e, 0.75 - 1.75 * np.array([0.004, 0.01, 0.02]),
+                               rtol=1e-15)
+
+
 def test_oedometer_needs_e0_and_positive_stress(tmp_path):
     path = write(tmp_path, "sigma_v_kPa,axial_strain", "10,0", "20,0.01", "40,0.02")
     assert refused(read_oedometer_csv, path).column == "e0"

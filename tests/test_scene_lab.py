@@ -125,6 +125,20 @@ def test_unknown_residual_model_is_refused(tmp_path):
     assert err.value.key == "triaxial.residuals" and "ar1" in str(err.value)
 
 
+def test_test_effects_reach_the_spec_and_must_be_a_boolean(tmp_path):
+    from bayesgran.kinds import _triaxial_spec
+
+    text = _lab_scene(["CID_REC_2.csv"]) + "test_effects = true\n"
+    spec = _triaxial_spec(load_scene(write_scene(tmp_path, text)))
+    assert spec.test_effects and "tau_q" in spec.noise_parameters
+    plain = load_scene(write_scene(tmp_path, _lab_scene(["CID_REC_2.csv"])))
+    assert not _triaxial_spec(plain).test_effects
+    with pytest.raises(SceneError) as err:
+        load_scene(write_scene(tmp_path, _lab_scene(["CID_REC_2.csv"])
+                               + 'test_effects = "yes"\n'))
+    assert err.value.key == "triaxial.test_effects"
+
+
 def _validate(path, capsys) -> str:
     from bayesgran.cli import main
 

@@ -153,28 +153,38 @@ def test_ar1_adapter_lists_the_correlation_lengths_and_simulates_ou_residuals():
         assert r == pytest.approx(np.exp(-(e1[5 + lag] - e1[5]) / 0.03), abs=0.05)
 
 
+def test_test_effects_scale_each_replicate_curve_by_factors_that_sum_to_zero_in_log():
+    adapter = _ar1_adapter()
+    twin = replace(adapter.tests[0], name="D1200b")
+    adapter = replace(adapter, tests=(adapter.tests[0], twin),
+                      spec=replace(adapter.spec, test_effects=True))
+    assert {"tau_q", "tau_eps_v"} <= set(adapter.parameters)
+    truth = {**TABLE_8_1, "sigma_q": 0.0, "sigma_eps_v": 0.0, "ell_q": 0.02,
+             "ell_eps_v": 0.02, "tau_q": 0.2, "tau_eps_v": 0.1}
+    exact, _, _ = replace(adapter, spec=replace(adapter.spec, test_effects=False)).simulate(
+        truth, np.random.default_rng(0))
+    logs = []
+    for seed in range(400):
+        reps, _, _ = adapter.simulate(truth, np.random.default_rng(seed))
+        beta = []
+        for rep, ref in zip(reps, exact):
+            ratio = rep.q_kPa[1:] / ref.q_kPa[1:]
+            np.testing.assert_allclose(ratio, ratio[0], rtol=1e-10)
+            beta.append([np.log(ratio[0]), np.log(rep.eps_v[-1] / ref.eps_v[-1])])
+        np.testing.assert_allclose(np.sum(beta, axis=0), 0.0, atol=1e-12)
+        logs.append(beta[0])
+    assert np.std(logs, axis=0) == pytest.approx([0.2, 0.1], rel=0.1)
+    single = replace(adapter, tests=adapter.tests[:1])
+    (rep,), _, _ = single.simulate(truth, np.random.default_rng(1))
+    np.testing.assert_allclose(rep.q_kPa, exact[0].q_kPa, rtol=1e-12)
+
+
 def test_oedometer_replicate_keeps_the_anchor_and_follows_the_k0_line():
-    from dataclasses import dataclass, field
-
     from bayesgran.constitutive import CHANGHE_ROCKFILL as CH
-
-    @dataclass(frozen=True, eq=False)
-    class Oedometer:
-        name: str
-        sigma_v_kPa: np.ndarray
-        axial_strain: np.ndarray
-        e0: float
-        unloading_sigma_v_kPa: np.ndarray = field(default_factory=lambda: np.zeros(0))
-        unloading_axial_strain: np.ndarray = field(default_factory=lambda: np.zeros(0))
-        metadata: dict = field(default_factory=dict)
-        path: str | None = None
-
-        @property
-        def e(self):
-            return self.e0 - (1.0 + self.e0) * (self.axial_strain - self.axial_strain[0])
+    from bayesgran.io_oedometer import OedometerTest
 
     sv = np.geomspace(25.0, 3200.0, 8)
-    oed = Oedometer("OED", sv, np.linspace(0.001, 0.05, 8), 0.42)
+    oed = OedometerTest("OED", sv, np.linspace(0.0, 0.05, 8), 0.42)
     adapter = _ar1_adapter(oedometer=(oed,))
     assert "sigma_e" in adapter.parameters
     truth = {**TABLE_8_1, "sigma_e": 0.0}

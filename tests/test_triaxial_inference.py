@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +14,7 @@ from bayesgran.constitutive import CHANGHE_ROCKFILL, PARAM_NAMES
 from bayesgran.constitutive import model as cm
 from bayesgran.errors import DataError, SceneError
 from bayesgran.inference import triaxial as tx
+from bayesgran.io_oedometer import OedometerTest
 from bayesgran.io_triaxial import IsotropicTest, TriaxialTest, read_isotropic_csv, read_triaxial_csv
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -337,31 +338,13 @@ def test_start_values_do_not_touch_the_model():
 
 # --- issue 13: e_shear, oedometer, noise scale, AR(1) residuals, held-out densities ----
 
-@dataclass(frozen=True, eq=False)
-class Oedometer:
-    """Stand-in of the reader's OedometerTest (e affine in the axial strain)."""
-
-    name: str
-    sigma_v_kPa: np.ndarray
-    axial_strain: np.ndarray
-    e0: float
-    unloading_sigma_v_kPa: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    unloading_axial_strain: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    metadata: dict = field(default_factory=dict)
-    path: str | None = None
-
-    @property
-    def e(self):
-        return self.e0 - (1.0 + self.e0) * (self.axial_strain - self.axial_strain[0])
-
-
 def _oedometer(theta, k0, sigma_v, e0, noise=0.0, unloading=()):
     e = cm.oedometer_void_ratio(sigma_v, sigma_v[0], e0, k0, theta.N, theta.lam)
     e = e + noise * np.random.default_rng(11).standard_normal(e.size) * (np.arange(e.size) > 0)
-    strain = 0.002 + (e0 - e) / (1.0 + e0)
+    strain = (e0 - e) / (1.0 + e0)              # the reader's e = e0 - (1 + e0) strain
     un_sv = np.asarray(unloading, dtype=float)
     un_strain = strain[-1] - 0.001 * np.arange(1, un_sv.size + 1)
-    return Oedometer("OED1", sigma_v, strain, e0, un_sv, un_strain)
+    return OedometerTest("OED1", sigma_v, strain, e0, un_sv, un_strain)
 
 
 def _drained(name="D1", e1=None, **metadata):

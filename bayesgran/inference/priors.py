@@ -117,6 +117,9 @@ CONSTITUTIVE_PRIORS = {
     "ell_q": {"dist": "LogNormal", "mu": math.log(0.02), "sigma": 1.0},
     "ell_eps_v": {"dist": "LogNormal", "mu": math.log(0.02), "sigma": 1.0},
     "ell_u": {"dist": "LogNormal", "mu": math.log(0.02), "sigma": 1.0},
+    "tau_q": {"dist": "HalfNormal", "sigma": 0.2},
+    "tau_eps_v": {"dist": "HalfNormal", "sigma": 0.2},
+    "tau_u": {"dist": "HalfNormal", "sigma": 0.2},
 }
 """Default priors of the 12 constitutive parameters (table 8.1 names) and the noise.
 
@@ -146,6 +149,9 @@ sigma_e     HalfNormal(0.01)                       noise sd of void ratio (absol
 ell_q       LogNormal(ln 0.02, 1.0)                > 0; 0.0028 - 0.14 (axial strain, fraction)
 ell_eps_v   LogNormal(ln 0.02, 1.0)                as ell_q
 ell_u       LogNormal(ln 0.02, 1.0)                as ell_q
+tau_q       HalfNormal(0.2)                        < 0.39; between-test sd of ln(q scale)
+tau_eps_v   HalfNormal(0.2)                        as tau_q (eps_v)
+tau_u       HalfNormal(0.2)                        as tau_q (u)
 ==========  =====================================  ===========================================
 
 ``sigma_*`` are relative to the test's largest |model value| over its recorded points.
@@ -156,6 +162,15 @@ shifted by as much), and its 95 % band runs from 0.3 %, about one point spacing 
 dense lab record (below it the residuals are effectively independent), to 14 %, half
 of a long test (above it a residual is one offset of the whole curve, which the sd
 then absorbs).
+
+``tau_*`` are the between-test sds of the test effects (``test_effects = true``: each
+test's model curve scaled by ``exp(beta)``, ``beta ~ N(0, tau^2)``). HalfNormal(0.2)
+puts 90 % of its mass below 0.33: a test-level error of the curve of up to about a
+third, and tau = 0 (no test effect) stays possible. It was set after the Dobrany
+held-out tests of the ar1 model had missed their peak strength by 20-45 %, so that
+check of it is not blind (``benchmarks/dobrany_loto.py``). With three or four tests
+tau is informed mainly by this prior, and the predictive band of a new test is wide
+accordingly.
 """
 
 

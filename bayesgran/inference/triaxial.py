@@ -63,6 +63,24 @@ one noise sd, which biased the sds low). Residuals (``TriaxialSpec.residuals``):
   condition on the observed neighbours: replicated curves come from
   :func:`predict_paths` / :func:`predict_at_points`, which draw OU paths.)
 
+Test effects (``TriaxialSpec.test_effects``). Under either residual model the model
+curve of test j and channel c can be scaled by a factor of its own,
+``y_model exp(beta_jc)``, ``beta_jc ~ N(0, tau_c^2)`` marginally, ``tau_c`` (``tau_q``,
+``tau_eps_v``, ``tau_u``) the between-test sd, non-centred through ``z_jc ~ N(0, 1)``
+and centred over the tests of the channel so that they sum to zero
+(:func:`centred_effects`: the parameters give the mean curve). This is the
+between-experiment part of a Kennedy-O'Hagan discrepancy: the misfit of one parameter
+set that differs from test to test (on measured sands a peak strength 20-45 % off at
+another confining pressure and density) and that points along one curve cannot
+average away. It vanishes where the curve does (q = eps_v = 0 at the start of shear),
+keeps the sign of the curve, and leaves the noise scale on the unscaled model. A test
+that was fitted keeps its ``beta`` draws in predictions; a new test (leave-one-test-out)
+draws ``beta`` from ``N(0, tau^2)`` (a new member of the population, independent of the
+fitted effects), and its density integrates beta out by adaptive Gauss-Hermite
+quadrature (:func:`test_log_density`). With few tests tau is informed
+mostly by its prior, and parameters that scale a whole curve (M for q) widen by about
+tau / sqrt(tests): the honest uncertainty of a few tests.
+
 ``log_likelihood`` holds one term per recorded point: ``q_obs``, ``eps_v_obs``,
 ``u_obs``, ``e_obs`` (isotropic) and ``e_oed_obs`` (oedometer).
 
@@ -98,6 +116,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
 import numpy as np
 import pymc as pm
+from scipy.special import logsumexp
 import pytensor.tensor as pt
 from pytensor.graph.basic import Apply
 from pytensor.graph.op import Op
@@ -108,12 +127,15 @@ from ..constitutive.adaptive import simulate_programme_adaptive
 from ..errors import DataError, SceneError, SimulationError
 from ..interrupt import stop_sampling
 from .priors import CONSTITUTIVE_PRIORS, make_prior
-from .residuals import ar1_conditional, ar1_log_terms, ou_path, previous_points
-from .triaxial_spec import CORRELATION, NOISE, NUTS_SAMPLERS, TriaxialSpec
+from .residuals import (ar1_conditional, ar1_log_terms, normal_log_density, ou_path,
+                        previous_points)
+from .triaxial_spec import CORRELATION, NOISE, NUTS_SAMPLERS, TEST_EFFECT, TriaxialSpec
 
-__all__ = ["CORRELATION", "NOISE", "NUTS_SAMPLERS", "SCALE_FLOOR", "CountingNUTS", "Programme",
+__all__ = ["CORRELATION", "NOISE", "NUTS_SAMPLERS", "SCALE_FLOOR", "TEST_EFFECT",
+           "CountingNUTS", "Programme",
            "ProgrammeOp", "TriaxialSpec", "add_triaxial_results", "build_triaxial_model",
-           "calibrate_triaxial", "channel_scales", "contraction", "failure_counts",
+           "calibrate_triaxial", "centred_effects", "channel_scales", "contraction",
+           "failure_counts",
            "fisher_groups", "identification", "initial_void_ratios", "isotropic_fit",
            "laplace_covariance", "laplace_start", "make_forward", "make_simulator",
            "oedometer_k0", "predict_at_points", "predict_paths", "posterior_mean", "programme",
@@ -522,7 +544,8 @@ def triaxial_block(prog: Programme, spec: TriaxialSpec, source=None, b_lambda: b
 
     The priors of the free parameters, the ``simulation_failed`` potential, ``q_obs``,
     ``eps_v_obs`` / ``u_obs`` (with ``"ar1"`` residuals their AR(1) conditional terms
-    and the correlation lengths ``ell_*``) and, with isotropic tests, ``e_obs``, with
+    and the correlation lengths ``ell_*``; with test effects ``tau_*``, ``z_*`` and
+    ``beta_*``, dims test) and, with isotropic tests, ``e_obs``, with
     oedometer tests ``e_oed_obs`` (see the module docstring). Called inside a model with
     :func:`triaxial_coords`. Returns ``(theta, y)``: the free parameters by name and the
     simulated channels ``y`` (2 or, with ``b_lambda``, 3 channels x tests x points, see
@@ -545,11 +568,17 @@ def triaxial_block(prog: Programme, spec: TriaxialSpec, source=None, b_lambda: b
                               ("u", mask & ~drained, 1)):
         if sel.any():
             sigma = make_prior(NOISE[channel], priors[NOISE[channel]], None, source)
-            sd = sigma * scales[row][np.nonzero(sel)[0]]
+            test_of_point = np.nonzero(sel)[0]
+            sd = sigma * scales[row][test_of_point]
             observed = (prog.q if row == 0 else prog.second)[sel]
             ell = (make_prior(CORRELATION[channel], priors[CORRELATION[channel]], None, source)
                    if spec.residuals == "ar1" else None)
-            _curve_term(f"{channel}_obs", y[row][sel], observed, sd, ell, prog.steps(sel))
+            curve = y[row][sel]
+            if spec.test_effects:
+                beta = _test_effect(channel, np.unique(test_of_point), len(prog.names), priors,
+                                    source)
+                curve = curve * pt.exp(beta[test_of_point])
+            _curve_term(f"{channel}_obs", curve, observed, sd, ell, prog.steps(sel))
     if prog.iso_names or prog.oed_names:
         sigma_e = make_prior("sigma_e", priors["sigma_e"], None, source)
         params = {n: theta.get(n, spec.fixed.get(n)) for n in ("N", "lam", "M")}
@@ -558,6 +587,34 @@ def triaxial_block(prog: Programme, spec: TriaxialSpec, source=None, b_lambda: b
         if prog.oed_names:
             _oedometer_term(prog, params, spec, sigma_e)
     return theta, y
+
+
+def _test_effect(channel, tests, n_tests, priors, source):
+    """``beta_<channel>`` (dims test): the test effects of the ``tests`` (indices) that
+    have the channel, summing to zero, 0 for the others (:func:`centred_effects`)."""
+    tau = make_prior(TEST_EFFECT[channel], priors[TEST_EFFECT[channel]], None, source)
+    z = pm.Normal(f"z_{channel}", 0.0, 1.0, dims="test")
+    members = np.zeros(n_tests, bool)
+    members[tests] = True
+    return pm.Deterministic(f"beta_{channel}", centred_effects(z, members, tau, pt),
+                            dims="test")
+
+
+def centred_effects(z, members, tau, xp=np):
+    """Test effects ``tau sqrt(k/(k-1)) (z - mean z)`` over the k ``members`` (0 for
+    the others and when k = 1); z ~ N(0, 1) iid makes each ``N(0, tau^2)`` marginally.
+
+    They sum to zero: the model at the parameters is the programme's mean curve, and
+    the parameters that scale a whole curve (M for q) stay identified by the level of
+    the tests instead of trading off against the mean effect (without it, a fit of two
+    Dobrany tests put M on its lower bound and both effects at +0.8). ``xp``: numpy or
+    pytensor.tensor (``sum``, ``where``).
+    """
+    k = int(np.sum(members))
+    if k < 2:
+        return 0.0 * z
+    mean = xp.sum(xp.where(members, z, 0.0)) / k
+    return xp.where(members, tau * np.sqrt(k / (k - 1.0)) * (z - mean), 0.0 * z)
 
 
 def _curve_term(name, model, observed, sd, ell, steps):
@@ -974,9 +1031,42 @@ def _channel_ells(post, prog: Programme, spec: TriaxialSpec):
     return np.stack([ell["q"], np.where(prog.drained[None, :], ell["eps_v"], ell["u"])], 1)
 
 
-def _replicates(model: np.ndarray, e1: np.ndarray, sd: np.ndarray, ell, rng) -> np.ndarray:
-    """model (S, 2, tests, n) + residual paths of the residual model at ``e1`` (tests, n)."""
-    return model + ou_path(e1[None, None], ell, sd, rng)
+def _channels_of_tests(prog: Programme) -> list[list[str]]:
+    """The channel names of each test: ``[["q", ...], ["eps_v" or "u", ...]]``."""
+    return [["q"] * len(prog.names), ["eps_v" if d else "u" for d in prog.drained]]
+
+
+def _test_betas(post, prog: Programme, spec: TriaxialSpec) -> tuple[np.ndarray, np.ndarray]:
+    """``(beta, tau)`` of each draw, channel and test (S, 2, tests): a fitted test's
+    posterior beta draws and NaN for a test the posterior has not seen; tau the draws
+    of its channel's between-test sd (0 without test effects)."""
+    shape = (post.sizes["sample"], 2, len(prog.names))
+    beta, tau = np.zeros(shape), np.zeros(shape)
+    if not spec.test_effects:
+        return beta, tau
+    for c, channels in enumerate(_channels_of_tests(prog)):
+        for t, (test, channel) in enumerate(zip(prog.names, channels)):
+            name = f"beta_{channel}"
+            fitted = name in post and test in post[name].coords["test"].values
+            beta[:, c, t] = post[name].sel(test=test).values if fitted else np.nan
+            tau[:, c, t] = _noise(post, TEST_EFFECT[channel])[:, 0, 0]
+    return beta, tau
+
+
+def _test_factors(post, prog: Programme, spec: TriaxialSpec, rng) -> np.ndarray:
+    """``exp(beta)`` of each draw, channel and test (S, 2, tests): 1 without test
+    effects; a fitted test's posterior beta draws; for a test the posterior has not
+    seen, beta = tau z with a new z ~ N(0, 1) per draw."""
+    beta, tau = _test_betas(post, prog, spec)
+    new = tau * rng.standard_normal(beta.shape)
+    return np.exp(np.where(np.isnan(beta), new, beta))
+
+
+def _replicates(model: np.ndarray, e1: np.ndarray, sd: np.ndarray, ell, factor: np.ndarray,
+                rng) -> np.ndarray:
+    """model (S, 2, tests, n) times the test factors (S, 2, tests) + residual paths of
+    the residual model at ``e1`` (tests, n)."""
+    return model * factor[..., None] + ou_path(e1[None, None], ell, sd, rng)
 
 
 def predict_paths(idata, prog: Programme, spec: TriaxialSpec, n_draws: int = 200,
@@ -1009,8 +1099,10 @@ def predict_paths(idata, prog: Programme, spec: TriaxialSpec, n_draws: int = 200
           if k != "status"}
     scales = channel_scales(np.stack([at["q"], at["second"]], 1)[..., n_points:], prog.mask)
     model = np.stack([at["q"], at["second"]], 1)[..., :n_points]
+    rng = np.random.default_rng(seed)
     rep = _replicates(model, dense, _channel_sds(post, prog, scales),
-                      _channel_ells(post, prog, spec), np.random.default_rng(seed))
+                      _channel_ells(post, prog, spec), _test_factors(post, prog, spec, rng),
+                      rng)
     dims = ("sample", "test", "step")
     data = {k: (dims, at[k][..., :n_points]) for k in ("q", "p", "eps_v", "u", "e", "b_lambda")}
     data.update(q_rep=(dims, rep[:, 0]), second_rep=(dims, rep[:, 1]),
@@ -1086,8 +1178,10 @@ def predict_at_points(idata, prog: Programme, spec: TriaxialSpec, n_draws: int =
     runs = _run_draws(prog, spec, _free_draws(post, spec), prog.e1)
     model = np.stack([runs["q"], runs["second"]], 1)
     scales = channel_scales(model, prog.mask)
+    rng = np.random.default_rng(seed)
     rep = _replicates(model, prog.e1, _channel_sds(post, prog, scales),
-                      _channel_ells(post, prog, spec), np.random.default_rng(seed))
+                      _channel_ells(post, prog, spec), _test_factors(post, prog, spec, rng),
+                      rng)
     rep = np.where(prog.mask, rep, np.nan)
     dims, obs = ("sample", "test", "point"), ("test", "point")
     return xr.Dataset(
@@ -1101,13 +1195,49 @@ def predict_at_points(idata, prog: Programme, spec: TriaxialSpec, n_draws: int =
         coords={"test": list(prog.names)}, attrs={"residuals": spec.residuals})
 
 
+GAUSS_HERMITE_NODES = 32
+"""Nodes of the adaptive Gauss-Hermite quadrature over a new test's effect beta in
+:func:`test_log_density`."""
+
+
+def log_integral_over_beta(log_f, tau: np.ndarray, nodes: int = GAUSS_HERMITE_NODES):
+    """``log of the integral of exp(log_f(b)) db`` for each draw, by adaptive
+    Gauss-Hermite quadrature (centred at the mode, scaled by the curvature there, as
+    lme4's nAGQ): accurate where the integrand is narrower than the prior of beta (a
+    held-out test with many points), where fixed nodes of N(0, tau^2) would miss it.
+
+    log_f: vectorised ``b (S, K) -> (S, K)`` (the log density of the data given beta
+    plus the log prior of beta); tau (S,): the prior sd of beta. The mode is searched
+    on a grid of +-6 tau and of beta in [-2, 2] (curve factors 0.14-7.4), then refined
+    by 5 Newton steps of at most 0.05 each (finite differences, step 1e-4 tau).
+    """
+    tau = np.maximum(np.asarray(tau, dtype=float), 1e-6)[:, None]
+    grid = np.concatenate([tau * np.linspace(-6.0, 6.0, 121)[None, :],
+                           np.broadcast_to(np.linspace(-2.0, 2.0, 81), (tau.size, 81))], 1)
+    b = np.take_along_axis(grid, np.argmax(log_f(grid), axis=1)[:, None], axis=1)
+    h = 1e-4 * np.minimum(tau, 1.0)
+    for _ in range(5):
+        lo, mid, hi = log_f(np.concatenate([b - h, b, b + h], axis=1)).T
+        d1, d2 = (hi - lo) / (2 * h[:, 0]), (hi - 2 * mid + lo) / h[:, 0] ** 2
+        step = np.where(d2 < 0, -d1 / np.where(d2 < 0, d2, -1.0), 0.0)
+        b = b + np.clip(step, -0.05, 0.05)[:, None]
+    lo, mid, hi = log_f(np.concatenate([b - h, b, b + h], axis=1)).T
+    d2 = (hi - 2 * mid + lo) / h[:, 0] ** 2
+    width = np.where(d2 < 0, 1.0 / np.sqrt(np.abs(d2)), tau[:, 0])[:, None]
+    z, w = np.polynomial.hermite_e.hermegauss(nodes)
+    values = log_f(b + width * z[None, :])
+    return np.log(width[:, 0]) + logsumexp(values + np.log(w) + 0.5 * z**2, axis=1)
+
+
 def test_log_density(idata, prog: Programme, spec: TriaxialSpec, n_draws: int = 200):
     """Joint log density of each test's recorded points (both channels) per draw.
 
     Under each of ``n_draws`` evenly thinned posterior draws and the spec's residual
-    model (the terms of the likelihood: noise scale from the draw's model curve).
-    Returns (draws, tests); -inf where the simulation fails. The exact
-    leave-one-test-out elpd of a held-out test is
+    model (the terms of the likelihood: noise scale from the draw's model curve). With
+    test effects a fitted test takes its posterior beta; for a test the posterior has
+    not seen, beta ~ N(0, tau^2) is integrated out per channel
+    (:func:`log_integral_over_beta`). Returns (draws, tests); -inf where the
+    simulation fails. The exact leave-one-test-out elpd of a held-out test is
     ``logsumexp(out[:, t]) - log(n_draws)`` with the posterior of a fit without it.
     """
     post = _thinned(idata.posterior, n_draws)
@@ -1116,15 +1246,25 @@ def test_log_density(idata, prog: Programme, spec: TriaxialSpec, n_draws: int = 
     observed = np.stack([prog.q, prog.second])
     sd = _channel_sds(post, prog, channel_scales(model, prog.mask))
     ell = _channel_ells(post, prog, spec)
+    beta, tau = _test_betas(post, prog, spec)
     out = np.zeros((model.shape[0], len(prog.names)))
     for t in range(len(prog.names)):
         n = int(prog.mask[t].sum())
         d_e1 = np.diff(prog.e1[t, :n], prepend=prog.e1[t, 0])
         first = np.arange(n) == 0
         for c in range(2):
-            terms = ar1_log_terms(observed[c, t, :n] - model[:, c, t, :n], d_e1, first,
-                                  None if ell is None else ell[:, c, t, None], sd[:, c, t, None])
-            out[:, t] += terms.sum(axis=1)
+            def log_f(b, c=c):      # b (S, K): log density of the curve given beta
+                r = observed[c, t, :n] - model[:, c, t, None, :n] * np.exp(b)[..., None]
+                return ar1_log_terms(r, d_e1, first,
+                                     None if ell is None else ell[:, c, t, None, None],
+                                     sd[:, c, t, None, None]).sum(axis=-1)
+
+            if np.isnan(beta[0, c, t]):
+                tau_ct = tau[:, c, t, None]
+                out[:, t] += log_integral_over_beta(
+                    lambda b: log_f(b) + normal_log_density(b, tau_ct), tau[:, c, t])
+            else:
+                out[:, t] += log_f(beta[:, c, t, None])[:, 0]
     return np.where(runs["status"] == 0, out, -np.inf)
 
 
@@ -1210,7 +1350,8 @@ def calibrate_triaxial(tests, isotropic, spec: TriaxialSpec, sampler,
     Groups added to the sampler's: ``prior`` (the parameters' prior draws, for the
     posterior/prior contraction), ``predictions`` (:func:`predict_paths`, dims chain=1,
     draw, test, step) and ``constant_data`` (the programme). Posterior attrs: the
-    fixed values, the integrator settings, ``residuals``, ``k0``, the truth when given
+    fixed values, the integrator settings, ``residuals``, ``k0``, ``test_effects`` (0/1),
+    the truth when given
     and :func:`identification` (JSON).
     """
     import json
@@ -1233,7 +1374,8 @@ def add_triaxial_results(idata, model, prog: Programme, spec: TriaxialSpec, rand
     import json
     import warnings
 
-    names = [*spec.free_in_order, *(v for v in (*NOISE.values(), *CORRELATION.values())
+    names = [*spec.free_in_order, *(v for v in (*NOISE.values(), *CORRELATION.values(),
+                                                *TEST_EFFECT.values())
                                     if v in model.named_vars)]
     with model, warnings.catch_warnings():
         # "The effect of Potentials ... is ignored": wanted here, the contraction is
@@ -1253,7 +1395,7 @@ def add_triaxial_results(idata, model, prog: Programme, spec: TriaxialSpec, rand
         scene_kind="triaxial", fixed=json.dumps(dict(spec.fixed)),
         free=json.dumps(list(spec.free_in_order)), rtol=spec.rtol, atol=spec.atol,
         max_steps=spec.max_steps, scheme="adaptive Dormand-Prince 5(4)",
-        residuals=spec.residuals, k0=spec.k0_label,
+        residuals=spec.residuals, k0=spec.k0_label, test_effects=int(spec.test_effects),
         truth=json.dumps(dict(truth)) if truth else "")
 
 

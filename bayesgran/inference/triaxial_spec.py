@@ -13,7 +13,8 @@ from ..constitutive import model as cm
 from ..errors import SceneError
 from .residuals import RESIDUAL_MODELS
 
-__all__ = ["CORRELATION", "NOISE", "NUTS_SAMPLERS", "RESIDUAL_MODELS", "TriaxialSpec"]
+__all__ = ["CORRELATION", "NOISE", "NUTS_SAMPLERS", "RESIDUAL_MODELS", "TEST_EFFECT",
+           "TriaxialSpec"]
 
 NUTS_SAMPLERS = ("pymc", "numpyro")
 """``[triaxial] nuts_sampler`` choices: PyMC's NUTS (default; failures counted per draw)
@@ -29,6 +30,10 @@ NOISE = {"q": "sigma_q", "eps_v": "sigma_eps_v", "u": "sigma_u", "e": "sigma_e"}
 CORRELATION = {"q": "ell_q", "eps_v": "ell_eps_v", "u": "ell_u"}
 """Channel -> correlation length of the ``"ar1"`` residuals (fraction of axial strain)."""
 
+TEST_EFFECT = {"q": "tau_q", "eps_v": "tau_eps_v", "u": "tau_u"}
+"""Channel -> between-test sd of the log scale factor of the test effects (-); the
+latent per-test values are ``z_<channel>`` (N(0, 1)) and ``beta_<channel> = tau z``."""
+
 
 @dataclass(frozen=True)
 class TriaxialSpec:
@@ -41,7 +46,10 @@ class TriaxialSpec:
     model of the curves, ``"iid"`` (independent) or ``"ar1"`` (Ornstein-Uhlenbeck in
     axial strain, :mod:`bayesgran.inference.residuals`); k0: the earth-pressure
     coefficient of the oedometer tests' loading branch, ``None`` for Jaky's
-    ``1 - sin phi_cs`` from the model's M, or a fixed value in (0, 1].
+    ``1 - sin phi_cs`` from the model's M, or a fixed value in (0, 1]; test_effects:
+    with True each test's model curve of each channel is scaled by its own factor
+    ``exp(beta)``, ``beta ~ N(0, tau^2)`` (a between-test discrepancy, see
+    :mod:`bayesgran.inference.triaxial`), under the residuals.
     """
 
     free: tuple[str, ...]
@@ -52,6 +60,7 @@ class TriaxialSpec:
     max_steps: int = 10000
     residuals: str = "iid"
     k0: float | None = None
+    test_effects: bool = False
 
     def check(self, source=None) -> None:
         """Every parameter free or fixed, not both; priors name known parameters."""
@@ -78,6 +87,9 @@ class TriaxialSpec:
             raise SceneError(f"k0 must be \"jaky\" (K0 = 1 - sin phi_cs from M) or a number in "
                              f"(0, 1] (normally consolidated loading branch), got {self.k0!r}",
                              source, "triaxial.k0")
+        if not isinstance(self.test_effects, bool):
+            raise SceneError(f"test_effects must be true or false, got {self.test_effects!r}",
+                             source, "triaxial.test_effects")
         for name in self.priors:
             if name not in self.free and name not in self.noise_parameters:
                 raise SceneError(f"a prior for '{name}', which is not free; free: "
@@ -85,9 +97,11 @@ class TriaxialSpec:
 
     @property
     def noise_parameters(self) -> tuple[str, ...]:
-        """Every noise sd and, with ``"ar1"`` residuals, correlation length a prior may name."""
+        """Every noise sd and, with ``"ar1"`` residuals, correlation length (with test
+        effects, between-test sd) a prior may name."""
         ell = tuple(CORRELATION.values()) if self.residuals == "ar1" else ()
-        return (*NOISE.values(), *ell)
+        tau = tuple(TEST_EFFECT.values()) if self.test_effects else ()
+        return (*NOISE.values(), *ell, *tau)
 
     @property
     def k0_label(self) -> str:

@@ -397,6 +397,7 @@ def run_facts(idata) -> dict[str, object]:
         "scheme": attrs.get("scheme", "?"), "rtol": attrs.get("rtol"),
         "atol": attrs.get("atol"), "max_steps": attrs.get("max_steps"),
         "residuals": str(attrs.get("residuals", "iid")), "k0": attrs.get("k0"),
+        "test_effects": bool(int(attrs.get("test_effects", 0))),
     }
 
 
@@ -416,9 +417,13 @@ _RESIDUAL_MODELS = {"iid": "iid: independent Gaussian noise on every point",
                     "ar1": "ar1: first-order autoregressive residuals along the axial "
                            "strain of each test and channel"}
 
+_TEST_EFFECTS = ("; with test effects: each test's model curve of each channel scaled by "
+                 "exp(beta), beta ~ N(0, tau^2) per test (tau_q, tau_eps_v, tau_u)")
+
 _SHOWN_ATTRS = {"free", "fixed", "truth", "identification", "identifiability", "cleaning",
                 "scene_kind", "rtol", "atol", "max_steps", "scheme", "run_seconds",
                 "sampling_time", "divergences", "tuning_steps", "residuals", "k0",
+                "test_effects",
                 "inference_library", "interrupted"}
 """Posterior attrs shown elsewhere in the report (the others are listed as run facts)."""
 
@@ -456,7 +461,8 @@ def run_section(idata, prog: Programme) -> str:
         ("integrator", html.escape(str(f["scheme"])) + f", rtol {_fmt(f['rtol'])}, atol "
          f"{_fmt(f['atol'])}, at most {_fmt(f['max_steps'])} steps"),
         ("predictive draws, failed test simulations", f"{prog.n_draws}, {prog.failed}"),
-        ("residual model", html.escape(_RESIDUAL_MODELS.get(f["residuals"], f["residuals"]))),
+        ("residual model", html.escape(_RESIDUAL_MODELS.get(f["residuals"], f["residuals"])
+                                       + (_TEST_EFFECTS if f["test_effects"] else ""))),
     ]
     if prog.oed is not None:
         k0 = str(f["k0"] or "jaky")

@@ -9,7 +9,10 @@ the scene's adaptive scheme and the residual model of
 channel, a Gaussian residual path of sd ``sigma_q`` (``sigma_eps_v``, ``sigma_u``)
 times the largest |simulated| value of that test's channel at its recorded points
 (independent, or with ``"ar1"`` residuals an Ornstein-Uhlenbeck path in axial strain
-with the truth's ``ell_*``), and ``sigma_e`` (absolute) on the isotropic void ratios
+with the truth's ``ell_*``; with test effects the curve is first scaled by
+``exp(beta)``, the effects of the likelihood's
+:func:`~bayesgran.inference.triaxial.centred_effects` from new z ~ N(0, 1) per test and
+channel), and ``sigma_e`` (absolute) on the isotropic void ratios
 and on the oedometer's loading points after the anchor (the anchor is exact).
 
 The likelihood scales its noise by the same largest |model| value, so simulation and
@@ -36,7 +39,7 @@ from ..constitutive import model as cm
 from ..errors import SimulationError
 from ..inference.priors import CONSTITUTIVE_PRIORS, draw_prior
 from ..inference.residuals import ou_path
-from ..inference.triaxial_spec import CORRELATION, NOISE, TriaxialSpec
+from ..inference.triaxial_spec import CORRELATION, NOISE, TEST_EFFECT, TriaxialSpec
 
 __all__ = ["TriaxialAdapter"]
 
@@ -79,11 +82,13 @@ class TriaxialAdapter:
     @property
     def noise_names(self) -> tuple[str, ...]:
         """The noise sds of this programme's channels and, with ``"ar1"`` residuals,
-        their correlation lengths."""
+        their correlation lengths (with test effects, their between-test sds)."""
         names = [NOISE[c] for c in self.channels]
         names += [NOISE["e"]] if self.isotropic or self.oedometer else []
         if self.spec.residuals == "ar1":
             names += [CORRELATION[c] for c in self.channels]
+        if self.spec.test_effects:
+            names += [TEST_EFFECT[c] for c in self.channels]
         return tuple(names)
 
     @property
@@ -119,11 +124,28 @@ class TriaxialAdapter:
         if bad or not np.all(np.isfinite(y)):
             raise SimulationError(f"the truth does not simulate: tests {bad} failed "
                                   f"(status {status.tolist()})")
-        tests = [self._noisy_test(t, y[:, i, :len(t)], truth, rng)
+        factors = self._test_factors(truth, rng)
+        tests = [self._noisy_test(t, y[:, i, :len(t)], factors[:, i], truth, rng)
                  for i, t in enumerate(self.tests)]
         iso = [self._noisy_isotropic(t, truth, rng) for t in self.isotropic]
         oed = [self._noisy_oedometer(t, truth, rng) for t in self.oedometer]
         return tests, iso, oed
+
+    def _test_factors(self, truth, rng) -> np.ndarray:
+        """``exp(beta)`` of q and the second channel of every test (2, tests): 1
+        without test effects."""
+        from ..inference.triaxial import centred_effects
+
+        drained = np.array([t.drained for t in self.tests])
+        out = np.ones((2, drained.size))
+        if not self.spec.test_effects:
+            return out
+        for row, channel, members in ((0, "q", np.ones_like(drained)), (1, "eps_v", drained),
+                                      (1, "u", ~drained)):
+            beta = centred_effects(rng.standard_normal(drained.size), members,
+                                   truth[TEST_EFFECT[channel]]) if members.any() else 0.0
+            out[row] = np.where(members, np.exp(beta), out[row])
+        return out
 
     def _residual(self, channel, curve, e1, truth, rng):
         """A residual path of the scene's residual model for one test and channel."""
@@ -133,11 +155,12 @@ class TriaxialAdapter:
         ell = truth[CORRELATION[channel]] if self.spec.residuals == "ar1" else None
         return ou_path(e1, ell, sd, rng)
 
-    def _noisy_test(self, test, curves, truth, rng):
-        q, second = curves
+    def _noisy_test(self, test, curves, factors, truth, rng):
+        """The test's curves scaled by its test factors (q, second) plus residuals."""
+        q, second = curves * factors[:, None]
         channel = "eps_v" if test.drained else "u"
-        q = q + self._residual("q", q, test.axial_strain, truth, rng)
-        second = second + self._residual(channel, second, test.axial_strain, truth, rng)
+        q = q + self._residual("q", curves[0], test.axial_strain, truth, rng)
+        second = second + self._residual(channel, curves[1], test.axial_strain, truth, rng)
         other = {"eps_v": second} if test.drained else {"u_kPa": second}
         return replace(test, q_kPa=q, path=None, **other)
 
