@@ -186,6 +186,7 @@ def test_remedies():
     assert "joint_triaxial_psd" in remedy(["a", "e_cs_ref"])
     assert "product or ratio" in remedy(["M", "n"])
     assert "another p0" in remedy(["n"])
+    assert "k - 1 contrasts" in remedy(["tau_q"])
 
 
 def test_module_imports_neither_jax_nor_pymc():

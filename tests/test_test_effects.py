@@ -96,7 +96,7 @@ def test_centred_effects_sum_to_zero_with_marginal_sd_tau():
 
 
 @pytest.mark.slow
-def test_likelihood_terms_are_the_residual_density_of_the_scaled_curve():
+def test_likelihood_terms_are_the_residual_density_of_the_scaled_curve_with_exact_gradient():
     import jax
 
     tests = _tests()
@@ -127,6 +127,25 @@ def test_likelihood_terms_are_the_residual_density_of_the_scaled_curve():
                 expected += _density(obs, y[row, t, :n] * np.exp(beta), test.axial_strain,
                                      sd, ell)
         assert terms.sum() == pytest.approx(expected, abs=1e-8), channel
+
+    logp, dlogp = model.compile_logp(), model.compile_dlogp()
+    grad = dlogp(point)
+    flat = np.concatenate([np.ravel(point[v.name]) for v in model.value_vars])
+    sizes = [np.size(point[v.name]) for v in model.value_vars]
+
+    def at(vec):
+        out, i = {}, 0
+        for v, k in zip(model.value_vars, sizes):
+            out[v.name] = vec[i:i + k].reshape(np.shape(point[v.name]))
+            i += k
+        return out
+
+    for i in range(flat.size):
+        step = np.zeros(flat.size)
+        step[i] = 1e-6
+        fd = (logp(at(flat + step)) - logp(at(flat - step))) / 2e-6
+        assert grad[i] == pytest.approx(fd, rel=1e-4, abs=1e-3), i
+    assert {"tau_q", "z_q", "beta_q"} <= set(model.named_vars)
 
 
 @pytest.mark.slow
@@ -186,29 +205,3 @@ def test_replicates_of_a_new_test_spread_by_tau_and_a_fitted_test_by_its_beta():
     own = tx.predict_at_points(_posterior(tiny, betas, prog.names), prog, spec, n_draws=n)
     ratio = own["q_rep"].values[:, :, -1] / own["q"].values[:, :, -1]
     np.testing.assert_allclose(ratio, np.exp([0.2, -0.1])[None].repeat(n, 0), rtol=1e-6)
-
-
-@pytest.mark.slow
-def test_gradient_with_test_effects_matches_finite_differences():
-    prog = tx.programme(_tests())
-    model = tx.build_triaxial_model(prog, _spec())
-    logp, dlogp = model.compile_logp(), model.compile_dlogp()
-    point = model.initial_point()
-    point["z_q"] = np.array([0.5, -0.8])
-    grad = dlogp(point)
-    flat = np.concatenate([np.ravel(point[v.name]) for v in model.value_vars])
-    sizes = [np.size(point[v.name]) for v in model.value_vars]
-
-    def at(vec):
-        out, i = {}, 0
-        for v, k in zip(model.value_vars, sizes):
-            out[v.name] = vec[i:i + k].reshape(np.shape(point[v.name]))
-            i += k
-        return out
-
-    for i in range(flat.size):
-        step = np.zeros(flat.size)
-        step[i] = 1e-6
-        fd = (logp(at(flat + step)) - logp(at(flat - step))) / 2e-6
-        assert grad[i] == pytest.approx(fd, rel=1e-4, abs=1e-3), i
-    assert {"tau_q", "z_q", "beta_q"} <= set(model.named_vars)

@@ -104,6 +104,10 @@ def remedy(params: Iterable[str]) -> str:
         return ("fix one of them at an independent measurement, or reparameterise by "
                 "their product or ratio")
     (name,) = params
+    if name.startswith("tau_"):
+        return ("expected with few tests (k tests give k - 1 contrasts of the test "
+                "effects): the predictive band of a new test carries it; more tests at "
+                "other confining pressures or densities narrow it")
     if name.startswith("ell_"):
         return ("fix the correlation length (e.g. at a few recorded strain steps), or use "
                 "residuals = \"iid\" where the residuals show no correlation")
