@@ -173,10 +173,9 @@ def _triaxial_findings(idata, scene, data) -> None:
     import json
 
     from .inference.identifiability import identifiability_report
-    from .inference.triaxial_spec import CORRELATION, NOISE, TEST_EFFECT
+    from .inference.triaxial_spec import NOISE_PARAMETERS
 
-    names = [n for n in (*scene.kind_spec["free"], *NOISE.values(), *CORRELATION.values(),
-                         *TEST_EFFECT.values()) if n in idata.posterior]
+    names = [n for n in (*scene.kind_spec["free"], *NOISE_PARAMETERS) if n in idata.posterior]
     report = identifiability_report(idata, names, uninformed=uninformed(scene, data))
     idata.posterior.attrs.update(cleaning=json.dumps(cleaning_records(data)),
                                  identifiability=json.dumps(report))

@@ -77,9 +77,9 @@ keeps the sign of the curve, and leaves the noise scale on the unscaled model. A
 that was fitted keeps its ``beta`` draws in predictions; a new test (leave-one-test-out)
 draws ``beta`` from ``N(0, tau^2)`` (a new member of the population, independent of the
 fitted effects), and its density integrates beta out by adaptive Gauss-Hermite
-quadrature (:func:`test_log_density`). With few tests tau is informed
-mostly by its prior, and parameters that scale a whole curve (M for q) widen by about
-tau / sqrt(tests): the honest uncertainty of a few tests.
+quadrature (:func:`test_log_density`). With few tests tau is informed mostly by its
+prior. Because the effects sum to zero, the parameters' intervals stay about as wide as
+without them (measured on Dobrany); what widens is the predictive band of a new test.
 
 ``log_likelihood`` holds one term per recorded point: ``q_obs``, ``eps_v_obs``,
 ``u_obs``, ``e_obs`` (isotropic) and ``e_oed_obs`` (oedometer).
@@ -116,10 +116,10 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
 import numpy as np
 import pymc as pm
-from scipy.special import logsumexp
 import pytensor.tensor as pt
 from pytensor.graph.basic import Apply
 from pytensor.graph.op import Op
+from scipy.special import logsumexp
 
 from .._math import pytensor_namespace
 from ..constitutive import model as cm
@@ -129,7 +129,8 @@ from ..interrupt import stop_sampling
 from .priors import CONSTITUTIVE_PRIORS, make_prior
 from .residuals import (ar1_conditional, ar1_log_terms, normal_log_density, ou_path,
                         previous_points)
-from .triaxial_spec import CORRELATION, NOISE, NUTS_SAMPLERS, TEST_EFFECT, TriaxialSpec
+from .triaxial_spec import (CORRELATION, NOISE, NOISE_PARAMETERS, NUTS_SAMPLERS, TEST_EFFECT,
+                            TriaxialSpec)
 
 __all__ = ["CORRELATION", "NOISE", "NUTS_SAMPLERS", "SCALE_FLOOR", "TEST_EFFECT",
            "CountingNUTS", "Programme",
@@ -575,8 +576,7 @@ def triaxial_block(prog: Programme, spec: TriaxialSpec, source=None, b_lambda: b
                    if spec.residuals == "ar1" else None)
             curve = y[row][sel]
             if spec.test_effects:
-                beta = _test_effect(channel, np.unique(test_of_point), len(prog.names), priors,
-                                    source)
+                beta = _test_effect(channel, sel.any(axis=1), priors, source)
                 curve = curve * pt.exp(beta[test_of_point])
             _curve_term(f"{channel}_obs", curve, observed, sd, ell, prog.steps(sel))
     if prog.iso_names or prog.oed_names:
@@ -589,13 +589,12 @@ def triaxial_block(prog: Programme, spec: TriaxialSpec, source=None, b_lambda: b
     return theta, y
 
 
-def _test_effect(channel, tests, n_tests, priors, source):
-    """``beta_<channel>`` (dims test): the test effects of the ``tests`` (indices) that
-    have the channel, summing to zero, 0 for the others (:func:`centred_effects`)."""
+def _test_effect(channel, members, priors, source):
+    """``beta_<channel>`` (dims test): the test effects of the ``members`` (bool per
+    test: the tests with the channel), summing to zero, 0 for the others
+    (:func:`centred_effects`)."""
     tau = make_prior(TEST_EFFECT[channel], priors[TEST_EFFECT[channel]], None, source)
     z = pm.Normal(f"z_{channel}", 0.0, 1.0, dims="test")
-    members = np.zeros(n_tests, bool)
-    members[tests] = True
     return pm.Deterministic(f"beta_{channel}", centred_effects(z, members, tau, pt),
                             dims="test")
 
@@ -1374,9 +1373,7 @@ def add_triaxial_results(idata, model, prog: Programme, spec: TriaxialSpec, rand
     import json
     import warnings
 
-    names = [*spec.free_in_order, *(v for v in (*NOISE.values(), *CORRELATION.values(),
-                                                *TEST_EFFECT.values())
-                                    if v in model.named_vars)]
+    names = [*spec.free_in_order, *(v for v in NOISE_PARAMETERS if v in model.named_vars)]
     with model, warnings.catch_warnings():
         # "The effect of Potentials ... is ignored": wanted here, the contraction is
         # against the priors as written (the potentials only flag failed simulations)

@@ -13,8 +13,8 @@ from ..constitutive import model as cm
 from ..errors import SceneError
 from .residuals import RESIDUAL_MODELS
 
-__all__ = ["CORRELATION", "NOISE", "NUTS_SAMPLERS", "RESIDUAL_MODELS", "TEST_EFFECT",
-           "TriaxialSpec"]
+__all__ = ["CORRELATION", "NOISE", "NOISE_PARAMETERS", "NUTS_SAMPLERS", "RESIDUAL_MODELS",
+           "TEST_EFFECT", "TriaxialSpec"]
 
 NUTS_SAMPLERS = ("pymc", "numpyro")
 """``[triaxial] nuts_sampler`` choices: PyMC's NUTS (default; failures counted per draw)
@@ -32,7 +32,12 @@ CORRELATION = {"q": "ell_q", "eps_v": "ell_eps_v", "u": "ell_u"}
 
 TEST_EFFECT = {"q": "tau_q", "eps_v": "tau_eps_v", "u": "tau_u"}
 """Channel -> between-test sd of the log scale factor of the test effects (-); the
-latent per-test values are ``z_<channel>`` (N(0, 1)) and ``beta_<channel> = tau z``."""
+latent per-test values are ``z_<channel>`` (N(0, 1)) and ``beta_<channel>``, tau times
+the centred z (:func:`bayesgran.inference.triaxial.centred_effects`)."""
+
+NOISE_PARAMETERS = (*NOISE.values(), *CORRELATION.values(), *TEST_EFFECT.values())
+"""Every scalar noise parameter a triaxial result may hold (sds, AR(1) correlation
+lengths, between-test sds), in this order."""
 
 
 @dataclass(frozen=True)
@@ -99,9 +104,9 @@ class TriaxialSpec:
     def noise_parameters(self) -> tuple[str, ...]:
         """Every noise sd and, with ``"ar1"`` residuals, correlation length (with test
         effects, between-test sd) a prior may name."""
-        ell = tuple(CORRELATION.values()) if self.residuals == "ar1" else ()
-        tau = tuple(TEST_EFFECT.values()) if self.test_effects else ()
-        return (*NOISE.values(), *ell, *tau)
+        return tuple(n for n in NOISE_PARAMETERS
+                     if (n not in CORRELATION.values() or self.residuals == "ar1")
+                     and (n not in TEST_EFFECT.values() or self.test_effects))
 
     @property
     def k0_label(self) -> str:

@@ -16,15 +16,15 @@ from matplotlib import colormaps
 from matplotlib.colors import LogNorm, Normalize
 
 from ..constitutive import model as cm
-from ..inference.triaxial_spec import CORRELATION, NOISE, TEST_EFFECT
+from ..inference.triaxial_spec import NOISE_PARAMETERS
 
 __all__ = ["NOISE_PARAMS", "Programme", "draws", "json_attr", "median_params", "samples",
            "stress_unit", "triaxial_params", "truth"]
 
-NOISE_PARAMS = (*NOISE.values(), *CORRELATION.values(), *TEST_EFFECT.values())
+NOISE_PARAMS = NOISE_PARAMETERS
 """Noise parameters of the triaxial likelihood (sds, AR(1) correlation lengths,
-between-test sds of the test effects), in
-this order; those present in a result are calibrated quantities."""
+between-test sds of the test effects), in this order; those present in a result are
+calibrated quantities."""
 
 _NOISE_TRUTH = {"sigma_q": "sd_rel_q", "sigma_eps_v": "sd_rel_eps_v",
                 "sigma_u": "sd_rel_u", "sigma_e": "sd_e"}
