@@ -89,6 +89,16 @@ def _warn_findings(idata, shown: set[str]) -> None:
             print(line, file=sys.stderr)
 
 
+def _warn_verdict(idata) -> None:
+    """The curves a PSD calibration does not describe (``posterior.attrs["verdict"]``),
+    on stderr."""
+    from .inference.psd_checks import verdict_lines
+
+    text = idata.posterior.attrs.get("verdict")
+    for line in verdict_lines(text) if text else ():
+        print(line, file=sys.stderr)
+
+
 def _cmd_validate(args):
     scene, curves = _load(args.scene)
     _check_model(scene, curves)
@@ -139,6 +149,7 @@ def _cmd_run(args):
         raise
     print(f"wrote {target}")
     _warn_findings(idata, shown)
+    _warn_verdict(idata)
     if not args.no_report:
         print(f"wrote {_report(idata, out_dir, scene.description or scene.name)}")
 

@@ -149,6 +149,9 @@ def test_psd_adapter_simulates_on_the_scene_sieves(tmp_path):
         passing = np.array([sim[i].passing[:-1] for sim in sims])
         assert np.allclose(passing * 1000, np.round(passing * 1000))  # 0.001 mass units
         exact = psd.cdf(original.size_mm[:-1], {"lambda_p": lam, "kappa_p": 0.8}, 2.0)
+        # the scene's class floor f = 0.001 on K + 1 classes: (P + m f) / (1 + (K + 1) f)
+        k = exact.size
+        exact = (exact + np.arange(1, k + 1) * 1e-3) / (1 + (k + 1) * 1e-3)
         # Dirichlet-multinomial, n = 1000 units: var = P (1 - P) / n (n + c) / (1 + c)
         var = exact * (1 - exact) / 1000 * 1500 / 501
         assert np.all(np.abs(passing.mean(axis=0) - exact) < 4 * np.sqrt(var / 400))

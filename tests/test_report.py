@@ -126,7 +126,9 @@ def test_report_tables(good_report):
     text = html_text(good_report[0])
     for label in ("lambda_p[A]", "kappa_p[B]", "concentration", "d10[A]", "Cc[B]"):
         assert f">{label}<" in text
-    assert "least squares" in text and "from sieve data" in text
+    assert "least squares" in text
+    assert "sieve data, linear in log d (scene)" in text and "sieve data, linear in d" in text
+    assert "Agreement with the data" in text
     assert "0 divergent transitions" in text
     assert "r_hat &gt; 1.01" not in text
     assert "observed sieve points" in text and "90 % posterior predictive" in text

@@ -7,8 +7,8 @@ from scipy import stats
 
 from bayesgran.errors import DataError, SceneError
 from bayesgran.inference.calibrate import CalibrationSpec, build_model
-from bayesgran.inference.sieve import (class_probabilities, log_class_probs, sieve_arrays,
-                                       simulate_passing)
+from bayesgran.inference.sieve import (class_probabilities, floor_class_probs, grid_floor,
+                                       log_class_probs, sieve_arrays, simulate_passing)
 from bayesgran.io import sieve_curve
 from bayesgran.psd.models import MODELS
 
@@ -70,10 +70,12 @@ def _model_logp(model, point):
     return model.compile_logp(sum=False)(point)
 
 
-def test_sieving_order_factorisation_equals_dirichlet_multinomial():
-    """Sum of the beta-binomial terms == scipy's Dirichlet-multinomial log pmf."""
+@pytest.mark.parametrize("floor", [0.0, 1e-3, 4e-3])
+def test_sieving_order_factorisation_equals_dirichlet_multinomial(floor):
+    """Sum of the beta-binomial terms (class floor applied in log space, per sieve) ==
+    scipy's Dirichlet-multinomial log pmf of the floored composition (p + f)/(1 + 7 f)."""
     curves = [CURVE]
-    spec = CalibrationSpec(model="tong")
+    spec = CalibrationSpec(model="tong", class_floor=floor)
     model, arr = build_model(curves, spec)
     lam, kap, conc = 0.7, 0.85, 350.0
     point = {"lambda_p_log__": np.log([lam]), "kappa_p_log__": np.log([kap]),
@@ -81,6 +83,7 @@ def test_sieving_order_factorisation_equals_dirichlet_multinomial():
     terms = _model_logp(model, point)
     loglik = np.sum(terms[-1])
     p = class_probabilities(MODELS["tong"], {"lambda_p": lam, "kappa_p": kap}, SIZES, 2.36)
+    p = (p + floor) / (1 + p.size * floor)
     counts = np.append(round(CURVE.passing[0] * 1000), arr.units[0])
     ref = stats.dirichlet_multinomial.logpmf(counts, conc * p, counts.sum())
     assert loglik == pytest.approx(ref, rel=1e-9)
@@ -132,3 +135,25 @@ def test_dmax_from_metadata_column():
     bad = sieve_curve(curve.size_mm, curve.passing, sample="m", metadata={"dmax_mm": "big"})
     with pytest.raises(DataError, match="dmax_mm must be a positive number"):
         sieve_arrays([bad])
+
+
+def test_class_floor_keeps_a_class_the_model_empties_at_one_mass_unit():
+    """A uniform Tong curve leaves < 1e-11 of the mass above 2.0 mm (dmax 2.36 mm); the
+    default floor (the resolution) gives that class (p + f) / (1 + 7 f), and the floored
+    fractions still sum to one with the pan."""
+    model, theta = MODELS["tong"], {"lambda_p": 0.15, "kappa_p": 2.5}
+    arr = sieve_arrays([CURVE])
+    raw = log_class_probs(model, theta, arr.lower, arr.upper, arr.is_top, 2.36)
+    log_p, log_below = floor_class_probs(*raw, arr, 1e-3)
+    assert np.exp(raw[0][0, -1]) < 1e-11
+    assert np.exp(log_p[0, -1]) == pytest.approx(1e-3 / 1.007, rel=1e-6)
+    pan = np.exp(log_below[0, 0])
+    assert pan + np.exp(log_p[0]).sum() == pytest.approx(1.0, rel=1e-10)
+    assert pan == pytest.approx((model.cdf(SIZES[0], theta, 2.36) + 1e-3) / 1.007, rel=1e-10)
+
+
+def test_grid_floor_spreads_the_same_floor_mass():
+    """On a 100-size grid the floor per class shrinks so that the total floor mass
+    (K + 1) f is the one of the curve's own 7 classes."""
+    f = grid_floor(1e-3, np.array([7, 4]), 100)
+    np.testing.assert_allclose(f * 101, [7e-3, 4e-3])

@@ -5,17 +5,20 @@ The InferenceData groups:
 
 - ``posterior``: the model parameters (dims ``sample`` unless shared), the noise
   parameter, the grading indices ``d10 .. d63_2`` (mm), ``Cu`` and ``Cc``, and the
-  noise-free model curve ``passing_model`` on the size grid;
+  noise-free model curve ``passing_model`` on the size grid; its attrs hold the run's
+  ``verdict`` on the curves (JSON, :func:`bayesgran.inference.psd_checks.psd_verdict`);
 - ``posterior_predictive``: replicated sieve analyses, ``passing`` at the sieve sizes
   (``sample, sieve``) and ``passing_grid`` on a fine log-spaced grid (``sample, size``),
   both drawn from the likelihood itself;
 - ``observed_data``, ``constant_data`` (sizes, dmax, units of mass), ``log_likelihood``
-  (one term per sieve) and ``sample_stats``.
+  (one term per observed sieve, dim ``point``: :func:`informative_log_likelihood`) and
+  ``sample_stats``.
 Every variable carries ``units`` and ``long_name`` attributes.
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field, asdict
 from typing import Mapping, Sequence
 
@@ -29,12 +32,13 @@ from ..interrupt import stop_sampling
 from ..psd.grading import PERCENTILES, grading_indices
 from ..psd.models import get_model
 from .priors import default_priors, make_prior
-from .sieve import (LIKELIHOODS, SieveArrays, class_probabilities, log_class_probs,
-                    sieve_arrays, simulate_passing)
+from .psd_checks import psd_verdict
+from .sieve import (LIKELIHOODS, SieveArrays, class_probabilities, floor_class_probs,
+                    grid_floor, log_class_probs, sieve_arrays, simulate_passing, top_size)
 
 __all__ = ["CalibrationSpec", "NOISE_PARAMETERS", "NUTS_SAMPLERS", "SAMPLING_METHODS",
-           "SamplerSettings", "build_model", "calibrate", "independent_params", "size_grid",
-           "smc_sample_stats"]
+           "SamplerSettings", "build_model", "calibrate", "independent_params",
+           "informative_log_likelihood", "size_grid", "smc_sample_stats"]
 
 NOISE_PARAMETERS = {"dirichlet_multinomial": "concentration", "normal": "sigma_passing"}
 """The noise parameter of each sieve likelihood (Dirichlet-multinomial precision, sd of
@@ -60,8 +64,16 @@ class CalibrationSpec:
         Largest particle size (mm); default: each curve's smallest 100 %-passing sieve.
     resolution : float
         Mass unit of the Dirichlet-multinomial, fraction of the sample (0.001 = 0.1 %).
+    class_floor : float, optional
+        Smallest expected mass fraction of a sieve class in the Dirichlet-multinomial
+        (``bayesgran.inference.sieve``, "The class floor"); default: ``resolution``
+        (one mass unit); 0 for the plain Dirichlet-multinomial.
     fredlund_dm_mm : float
         Minimum particle size of the Fredlund model (mm).
+    d_interp : str
+        How the report reads the sieve data's grading indices between sieves: ``"log"``
+        (passing linear in log size, default) or ``"linear"`` (in size); both are shown
+        and the agreement check allows for either (:mod:`.psd_checks`).
     """
 
     model: str = "tong"
@@ -70,7 +82,14 @@ class CalibrationSpec:
     shared: Sequence[str] = ("concentration", "sigma_passing")
     dmax_mm: float | None = None
     resolution: float = 1e-3
+    class_floor: float | None = None
     fredlund_dm_mm: float = 0.001
+    d_interp: str = "log"
+
+    @property
+    def floor(self) -> float:
+        """The class floor in use (``class_floor``, else ``resolution``)."""
+        return self.resolution if self.class_floor is None else float(self.class_floor)
 
     def psd_model(self):
         """The PSD model object."""
@@ -207,8 +226,15 @@ def smc_sample_stats(stats: xr.Dataset, chains: int) -> xr.Dataset:
 
 
 def size_grid(arr: SieveArrays, n: int = 100) -> np.ndarray:
-    """Log-spaced sizes (mm) from half the finest sieve to the largest dmax."""
-    return np.geomspace(0.5 * arr.sieve_mm[0], float(arr.dmax.max()), n)
+    """Log-spaced sizes (mm) from half the finest sieve to the largest dmax (twice the
+    largest sieve of a curve without one, :func:`~.sieve.top_size`)."""
+    return np.geomspace(0.5 * arr.sieve_mm[0], _largest_top(arr), n)
+
+
+def _largest_top(arr: SieveArrays) -> float:
+    """The largest finite size above every particle over the curves (mm)."""
+    largest = [arr.sieve_mm[row][-1] for row in arr.present]
+    return float(top_size(arr.dmax, largest).max())
 
 
 def _priors(spec: CalibrationSpec, dmax_ref: float, psd, source):
@@ -257,11 +283,11 @@ def build_model(curves, spec: CalibrationSpec, source: str | None = None,
         raise SceneError(f"likelihood must be one of {LIKELIHOODS}, got {spec.likelihood!r}",
                          source, "likelihood.kind")
     psd = spec.psd_model()
-    arr = sieve_arrays(curves, spec.dmax_mm, spec.resolution, source)
+    arr = sieve_arrays(curves, spec.dmax_mm, spec.resolution, source, psd.bounded)
     if spec.likelihood == "normal" and not arr.present.all():
         raise SceneError("the normal likelihood needs every curve on the same sieve set; "
                          "use the dirichlet_multinomial likelihood", source, "likelihood.kind")
-    priors = _priors(spec, float(arr.dmax.max()), psd, source)
+    priors = _priors(spec, _largest_top(arr), psd, source)
     xp = pytensor_namespace()
     coords = {"sample": list(arr.samples), "sieve": arr.sieve_mm, **(coords or {})}
     with pm.Model(coords=coords) as model:
@@ -273,8 +299,9 @@ def build_model(curves, spec: CalibrationSpec, source: str | None = None,
                            source)
         scale = scale if noise in spec.shared else scale[:, None]
         if spec.likelihood == "dirichlet_multinomial":
-            log_p, log_below = log_class_probs(psd, theta, arr.lower, arr.upper, arr.is_top,
-                                               dmax, xp)
+            log_p, log_below = floor_class_probs(
+                *log_class_probs(psd, theta, arr.lower, arr.upper, arr.is_top, dmax, xp),
+                arr, spec.floor, xp)
             pm.BetaBinomial("retained", alpha=scale * xp.exp(log_p),
                             beta=scale * xp.exp(log_below), n=arr.units_above,
                             observed=arr.units, dims=("sample", "sieve"))
@@ -282,6 +309,33 @@ def build_model(curves, spec: CalibrationSpec, source: str | None = None,
             pm.Normal("passing", mu=psd.cdf(arr.lower, theta, dmax, xp), sigma=scale,
                       observed=arr.passing, dims=("sample", "sieve"))
     return model, arr
+
+
+def informative_log_likelihood(idata, arr: SieveArrays) -> None:
+    """Keep in ``log_likelihood.retained`` only the sieves that hold information.
+
+    A padded cell (a curve without that sieve) or a sieve that received nothing to
+    split (0 units passed the sieve above) has the constant term 0 in every draw: it
+    is no observation, and PSIS-LOO would give it Pareto k = inf. The terms kept are
+    laid out on dim ``point`` with coords ``point_sample`` and ``point_sieve`` (mm), so
+    LOO is per observed sieve. Other variables (the normal likelihood's) are left as
+    they are.
+    """
+    if "log_likelihood" not in idata.groups() or "retained" not in idata.log_likelihood:
+        return
+    ll = idata.log_likelihood
+    rows, cols = np.nonzero(arr.present & (arr.units_above > 0))
+    values = ll["retained"].transpose("chain", "draw", "sample", "sieve").values[..., rows, cols]
+    ds = xr.Dataset(
+        {"retained": (("chain", "draw", "point"), values,
+                      _attrs("log-likelihood of the mass retained on the sieve", "nat"))},
+        coords={"chain": ll["chain"], "draw": ll["draw"], "point": np.arange(rows.size),
+                "point_sample": ("point", np.asarray(arr.samples, object)[rows]),
+                "point_sieve": ("point", arr.sieve_mm[cols], _attrs("sieve aperture size",
+                                                                    "mm"))},
+        attrs=ll.attrs)
+    del idata.log_likelihood
+    idata.add_groups(log_likelihood=ds)
 
 
 def _draws(posterior, names, n_sample):
@@ -321,7 +375,9 @@ def _derived(idata, spec, arr, grid, random_seed):
     pp = {}
     for var, sizes, dim in (("passing", arr.sieve_mm, "sieve"), ("passing_grid", grid, "size")):
         if spec.likelihood == "dirichlet_multinomial":
-            cp = class_probabilities(psd, th4, sizes, dmax[:, None])
+            cp = class_probabilities(psd, th4, sizes, dmax[:, None],
+                                     grid_floor(spec.floor, arr.n_classes, sizes.size)[:, None]
+                                     if dim == "size" else spec.floor)
             rep = simulate_passing(cp, noise, arr.resolution, rng)
         else:
             mean = psd.cdf(sizes, th4, dmax[:, None])
@@ -379,9 +435,11 @@ def calibrate(curves, spec: CalibrationSpec = CalibrationSpec(),
 
     model, arr = build_model(curves, spec, source, psd_params, coords)
     idata = sampler.sample(model)
+    informative_log_likelihood(idata, arr)
     grid = size_grid(arr)
     _derived(idata, spec, arr, grid, sampler.random_seed + 1)
     _constant_data(idata, arr, spec, grid)
+    idata.posterior.attrs["verdict"] = json.dumps(psd_verdict(idata))
     units = {**spec.psd_model().units, "concentration": "1", "sigma_passing": "1"}
     for name, u in units.items():
         if name in idata.posterior:

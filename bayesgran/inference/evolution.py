@@ -37,7 +37,7 @@ from ..errors import DataError, SceneError
 from ..evolution.laws import get_law, lambda_initial_uniform
 from .calibrate import CalibrationSpec, SamplerSettings, build_model, calibrate
 from .priors import make_prior
-from .sieve import class_probabilities, sieve_arrays, simulate_passing
+from .sieve import class_probabilities, grid_floor, sieve_arrays, simulate_passing
 
 __all__ = ["LawSpec", "EvolutionSpec", "series_loads", "build_series_model",
            "calibrate_series", "law_values"]
@@ -316,7 +316,8 @@ def _add_predictions(idata, curves, spec, evo, arr, random_seed):
         theta = {t: v[..., None] for t, v in values.items()}
         dmax = float(arr.dmax[members].max())
         curve_draws.append(psd.cdf(grid, theta, dmax))
-        reps.append(simulate_passing(class_probabilities(psd, theta, grid, dmax),
+        floor = grid_floor(spec.floor, arr.n_classes[members].mean(), grid.size)
+        reps.append(simulate_passing(class_probabilities(psd, theta, grid, dmax, floor),
                                      noise[..., None], arr.resolution, rng))
     dims = ("chain", "draw", "group", "load")
     coords = {"group": levels, "load": loads}

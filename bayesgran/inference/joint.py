@@ -50,7 +50,7 @@ import pytensor.tensor as pt
 from ..errors import DataError, SceneError
 from ..evolution.laws import lambda_after_breakage
 from ..psd.models import get_model
-from .calibrate import build_model, size_grid
+from .calibrate import build_model, informative_log_likelihood, size_grid
 from .joint_spec import PSD_PRIORS, PsdAfterTests
 from .priors import make_prior
 from .sieve import class_probabilities, sieve_arrays, simulate_passing
@@ -143,7 +143,8 @@ def predict_psds(idata, arr, n_draws: int = 200, n_sizes: int = 100, seed: int =
     psd = get_model("tong")
     grid = size_grid(arr, n_sizes)
     dmax = arr.dmax[None, :, None]
-    cp = class_probabilities(psd, th, arr.sieve_mm, dmax)
+    # the sieve block's class floor is its CalibrationSpec's default, one mass unit
+    cp = class_probabilities(psd, th, arr.sieve_mm, dmax, arr.resolution)
     rep = np.where(arr.present[None], simulate_passing(cp, conc, arr.resolution, seed), np.nan)
     dims = ("draw", "sample")
     return xr.Dataset(
@@ -244,6 +245,7 @@ def calibrate_joint(tests, isotropic, curves, spec: TriaxialSpec, psd: PsdAfterT
     prog = programme(tests, isotropic)
     model, arr = build_joint_model(prog, spec, curves, psd, source)
     idata = sample_triaxial(model, sampler, nuts_sampler, isotropic_fit(prog, spec))
+    informative_log_likelihood(idata, arr)
     add_triaxial_results(idata, model, prog, spec, sampler.random_seed, predictive_draws,
                          truth)
     pred = predict_psds(idata, arr, predictive_draws, seed=sampler.random_seed + 1)

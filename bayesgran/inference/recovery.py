@@ -26,7 +26,7 @@ __all__ = ["simulate_curves", "replicate_series", "coverage", "recovery_study"]
 def simulate_curves(model: str, thetas: Sequence[dict], sizes, dmax: float,
                     concentration: float = 2000.0, resolution: float = 1e-3,
                     random_seed=None, names: Sequence[str] | None = None,
-                    metadata: Sequence[dict] | None = None):
+                    metadata: Sequence[dict] | None = None, class_floor: float = 0.0):
     """Simulate sieve curves from a PSD model with Dirichlet-multinomial noise.
 
     Parameters
@@ -40,8 +40,9 @@ def simulate_curves(model: str, thetas: Sequence[dict], sizes, dmax: float,
         (100 % passing) is appended.
     dmax : float
         Largest particle size, mm.
-    concentration, resolution : float
-        Noise model (see :mod:`bayesgran.inference.sieve`).
+    concentration, resolution, class_floor : float
+        Noise model (see :mod:`bayesgran.inference.sieve`); the class floor is 0 (the
+        plain Dirichlet-multinomial) unless given.
     random_seed : int or numpy Generator
     names, metadata : optional per-curve sample names and metadata.
 
@@ -62,8 +63,8 @@ def simulate_curves(model: str, thetas: Sequence[dict], sizes, dmax: float,
     for theta, name, meta in zip(thetas, names, metadata):
         meta = {**meta, "dmax_mm": float(dmax)}
         th = {k: np.asarray(v, float) for k, v in theta.items()}
-        passing = simulate_passing(class_probabilities(psd, th, sizes, dmax), concentration,
-                                   resolution, rng)
+        passing = simulate_passing(class_probabilities(psd, th, sizes, dmax, class_floor),
+                                   concentration, resolution, rng)
         curves.append(sieve_curve(np.append(sizes, dmax), np.append(passing, 1.0),
                                   sample=name, metadata=meta))
     return curves
@@ -115,7 +116,8 @@ def recovery_study(model: str, truths: Sequence[dict], sizes, dmax: float,
     seed, divergences) and the InferenceData of the joint fit, from which other
     interval levels or diagnostics can be read.
 
-    ``truths`` entries may hold ``concentration``; the noise is then simulated with it
+    The curves are simulated from the likelihood that is fitted (its class floor
+    included). ``truths`` entries may hold ``concentration``; the noise is then simulated with it
     and its recovery is checked too. Every parameter, the noise included, is fitted
     per curve (nothing shared), so the replicates are independent.
     """
@@ -125,7 +127,8 @@ def recovery_study(model: str, truths: Sequence[dict], sizes, dmax: float,
     thetas = [{k: v for k, v in t.items() if k != "concentration"} for t in truths]
     rng = np.random.default_rng(random_seed)
     curves = [simulate_curves(model, [th], sizes, dmax, t.get("concentration", 2000.0),
-                              spec.resolution, rng, names=[f"rep{i:03d}"])[0]
+                              spec.resolution, rng, names=[f"rep{i:03d}"],
+                              class_floor=spec.floor)[0]
               for i, (th, t) in enumerate(zip(thetas, truths))]
     idata = calibrate(curves, spec, sampler)
     result = coverage(idata, truths, prob)

@@ -22,9 +22,24 @@ The Dirichlet-multinomial is evaluated exactly in its sieving-order factorisatio
 going from the coarsest sieve down, the units retained on sieve k, given the
 units that passed the sieve above, are beta-binomial with
 ``alpha = c p_k`` and ``beta = c P(s_k)``.  This gives one log-likelihood term per
-sieve (pointwise ``log_likelihood`` with dims ``sample, sieve``); PSIS-LOO over those
+observed sieve (pointwise ``log_likelihood`` on dim ``point``: padded cells and sieves
+with nothing left to split are no observations and are left out); PSIS-LOO over those
 terms is leave-one-sieve-out on that factorisation, which is how model comparison
 is done (see ``bayesgran.inference.compare``).
+
+The class floor. A PSD model fitted to a real curve can put far less mass in a class
+than any sieve analysis resolves: the Tong model with a uniform sand's kappa_p ~ 1.9
+holds ~1e-14 of the mass between the last sieve below dmax and dmax, where the lab
+weighed 0.4 %. Counted in mass units, that one class costs ~20 nats, and the posterior
+trades the fit of the whole curve for it (kappa_p 1.1 instead of 1.9, Cu 6.9 against
+the data's 3.0, the concentration falling to ~20 so that every class looks noisy).
+A sieve analysis does not measure a class to better than its resolution (and sieving
+losses of 0.3-1 % of the mass, ASTM C136 / EN 933-1, are larger still), so the expected
+fraction of each class is taken as ``(p_k + f) / (1 + (K + 1) f)`` with ``f`` the class
+floor (default: one mass unit, ``f = resolution``) and K + 1 the curve's classes. The
+model's own curve (and the grading indices, which come from it) is not floored; the
+floor is part of the noise model, like the concentration, and the replicated sieve
+analyses are drawn with it. ``class_floor = 0`` gives the plain Dirichlet-multinomial.
 
 ``"normal"`` is the thesis-era alternative, offered for comparison: independent
 Gaussian errors (sd ``sigma``) on cumulative passing fractions.
@@ -44,7 +59,8 @@ from .._math import NUMPY
 from ..errors import DataError
 
 __all__ = ["LIKELIHOODS", "SieveArrays", "sieve_arrays", "log_class_probs",
-           "class_probabilities", "simulate_passing"]
+           "floor_class_probs", "grid_floor", "class_probabilities", "simulate_passing",
+           "top_size"]
 
 LIKELIHOODS = ("dirichlet_multinomial", "normal")
 _LOG_P_FLOOR = np.log(1e-12)  # smallest class probability the likelihood uses
@@ -70,11 +86,13 @@ class SieveArrays:
     units: np.ndarray        # (S, K) int, units retained on the sieve
     units_above: np.ndarray  # (S, K) int, units that passed the sieve above (n at the top)
     resolution: float
+    classes_below: np.ndarray  # (S, K) int, classes of the curve finer than the sieve (pan: 1)
+    n_classes: np.ndarray      # (S,) int, classes of the curve: its sieves kept + 1
 
 
-def _curve_dmax(curve, dmax, path):
+def _curve_dmax(curve, dmax, path, bounded=True):
     """dmax of a curve: the scene's value, else a ``dmax_mm`` metadata column, else the
-    smallest sieve passing 100 %."""
+    smallest sieve passing 100 %; for an unbounded model, inf when no sieve does."""
     measured = curve.dmax_mm
     if dmax is None and "dmax_mm" in curve.metadata:
         dmax = curve.metadata["dmax_mm"]
@@ -82,10 +100,14 @@ def _curve_dmax(curve, dmax, path):
             raise DataError(f"sample '{curve.sample}': dmax_mm must be a positive number "
                             f"(mm), got {dmax!r}", path, column="dmax_mm")
     if dmax is None:
+        if measured is None and not bounded:
+            return np.inf  # the top class runs from the largest sieve to infinity
         if measured is None:
-            raise DataError(f"sample '{curve.sample}' has no sieve with 100 % passing, so "
-                            "dmax cannot be read from the data; give dmax_mm in the scene",
-                            path)
+            raise DataError(f"sample '{curve.sample}' never reaches 100 % passing, so the "
+                            "bounded PSD model (P = 1 at dmax) needs its largest particle "
+                            "size: give it in a dmax_mm column of the data (per curve) or as "
+                            "[model] dmax_mm (every curve), or use an unbounded model "
+                            "(fredlund, rosin_rammler, lognormal)", path, column="dmax_mm")
         return measured
     coarse = curve.size_mm >= dmax
     if np.any(curve.passing[coarse] < 1.0 - 1e-9):
@@ -96,7 +118,7 @@ def _curve_dmax(curve, dmax, path):
 
 
 def sieve_arrays(curves: Sequence, dmax: float | None = None, resolution: float = 1e-3,
-                 path: str | None = None) -> SieveArrays:
+                 path: str | None = None, bounded: bool = True) -> SieveArrays:
     """Lay out sieve curves for the likelihood.
 
     Parameters
@@ -109,11 +131,17 @@ def sieve_arrays(curves: Sequence, dmax: float | None = None, resolution: float 
         pass 100 % below the true dmax when the coarsest class is nearly empty).
     resolution : float
         Smallest retained mass fraction the data resolve (default 0.001 = 0.1 %).
+    path : str, optional
+        File named in error messages.
+    bounded : bool
+        Whether the PSD model reaches P = 1 at dmax. For an unbounded model a curve that
+        never reaches 100 % has dmax = inf: all its sieves are kept and its top class
+        runs from the largest sieve up.
     """
     if not 0 < resolution <= 0.05:
         raise ValueError(f"resolution must be in (0, 0.05] (fraction of mass), got {resolution}")
     n_units = int(round(1.0 / resolution))
-    dmaxes = np.array([_curve_dmax(c, dmax, path) for c in curves])
+    dmaxes = np.array([_curve_dmax(c, dmax, path, bounded) for c in curves])
     kept = [c.size_mm[c.size_mm < dm] for c, dm in zip(curves, dmaxes)]
     for c, k in zip(curves, kept):
         if k.size < 2:
@@ -126,20 +154,31 @@ def sieve_arrays(curves: Sequence, dmax: float | None = None, resolution: float 
     is_top = np.zeros(shape, bool)
     passing = np.full(shape, np.nan)
     units, units_above = np.zeros(shape, np.int64), np.zeros(shape, np.int64)
+    classes_below = np.ones(shape, np.int64)
     for i, (c, sizes, dm) in enumerate(zip(curves, kept, dmaxes)):
         cols = np.searchsorted(sieve_mm, sizes)
         p = c.passing[: sizes.size]
         cum_units = np.round(p / resolution).astype(np.int64)
         above = np.append(cum_units[1:], n_units)
         present[i, cols], passing[i, cols] = True, p
-        upper[i, cols] = np.append(sizes[1:], 0.5 * (sizes[-1] + dm))
+        upper[i, cols] = np.append(sizes[1:], 0.5 * (sizes[-1] + min(dm, 2 * sizes[-1])))
         is_top[i, cols[-1]] = True
         units[i, cols], units_above[i, cols] = above - cum_units, above
+        classes_below[i, cols] = np.arange(1, sizes.size + 1)
     # padded cells: any sizes inside (0, dmax) keep every branch of the model finite
-    lower = np.where(present, lower, 0.25 * dmaxes[:, None])
-    upper = np.where(present, upper, 0.5 * dmaxes[:, None])
+    top = top_size(dmaxes, [k[-1] for k in kept])[:, None]
+    lower = np.where(present, lower, 0.25 * top)
+    upper = np.where(present, upper, 0.5 * top)
     return SieveArrays(tuple(c.sample for c in curves), sieve_mm, lower, upper, is_top,
-                       present, passing, dmaxes, units, units_above, float(resolution))
+                       present, passing, dmaxes, units, units_above, float(resolution),
+                       classes_below, present.sum(axis=1) + 1)
+
+
+def top_size(dmax, largest_sieve) -> np.ndarray:
+    """A finite size above every particle of each curve (mm): dmax, or twice the largest
+    sieve where dmax is inf (an unbounded model on a curve below 100 %)."""
+    dmax = np.asarray(dmax, float)
+    return np.where(np.isfinite(dmax), dmax, 2.0 * np.asarray(largest_sieve, float))
 
 
 def log_class_probs(model, theta, lower, upper, is_top, dmax, xp=NUMPY):
@@ -158,17 +197,38 @@ def log_class_probs(model, theta, lower, upper, is_top, dmax, xp=NUMPY):
     return xp.maximum(log_p, _LOG_P_FLOOR), xp.maximum(lcdf_lo, _LOG_P_FLOOR)
 
 
-def class_probabilities(model, theta, sizes, dmax):
+def floor_class_probs(log_p, log_below, arr: SieveArrays, floor: float, xp=NUMPY):
+    """``(log_p, log_below)`` of :func:`log_class_probs` with the class floor ``floor``
+    (module docstring): each class ``(p_k + f) / (1 + (K + 1) f)``, the passing fraction
+    below sieve k ``(P(s_k) + m_k f) / (1 + (K + 1) f)`` with m_k the classes below it."""
+    if floor == 0:
+        return log_p, log_below
+    log_norm = np.log1p(arr.n_classes * floor)[:, None]
+    return (xp.logaddexp(log_p, np.log(floor)) - log_norm,
+            xp.logaddexp(log_below, np.log(arr.classes_below * floor)) - log_norm)
+
+
+def grid_floor(floor: float, n_classes, n_sizes: int):
+    """The class floor on a grid of ``n_sizes`` sizes that spreads the same total floor
+    mass ``n_classes * floor`` as on a curve's own sieves (per curve if ``n_classes`` is
+    an array): replicated curves on a fine grid are not given more floor mass."""
+    return floor * np.asarray(n_classes, float) / (n_sizes + 1)
+
+
+def class_probabilities(model, theta, sizes, dmax, floor=0.0):
     """Mass fractions of the classes (0, s_1], (s_1, s_2], ..., (s_K, dmax) (NumPy).
 
     ``sizes`` (mm, ascending) on the last axis; parameters broadcast on leading axes.
-    Returns an array with K + 1 classes on the last axis, summing to one.
+    Returns an array with K + 1 classes on the last axis, summing to one; with a class
+    ``floor`` f (a scalar, or an array broadcasting against the classes' leading axes)
+    each class is ``(p_k + f) / (1 + (K + 1) f)`` (module docstring).
     """
     sizes = np.asarray(sizes, float)
     cdf = model.cdf(sizes, theta, dmax)
     cdf = np.concatenate([np.zeros(cdf.shape[:-1] + (1,)), cdf,
                           np.ones(cdf.shape[:-1] + (1,))], axis=-1)
-    return np.clip(np.diff(cdf, axis=-1), 1e-12, None)
+    p = np.clip(np.diff(cdf, axis=-1), 1e-12, None)
+    return (p + floor) / (1.0 + p.shape[-1] * floor)
 
 
 def simulate_passing(class_p, concentration, resolution=1e-3, random_seed=None):

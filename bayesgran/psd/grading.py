@@ -1,8 +1,12 @@
 """Grading indices of a PSD: characteristic sizes d10..d63.2 and Cu, Cc.
 
 Works on model curves (through the model's quantile, vectorised over posterior
-draws) and on measured sieve curves (linear interpolation of passing in log size,
-as sieve curves are read).
+draws) and on measured sieve curves, interpolated between the bracketing sieves in
+one of the two conventions labs use (:data:`INTERPOLATIONS`): passing linear in
+log size (``"log"``, the default: straight lines on the semi-log grading chart) or
+linear in size (``"linear"``). Between the same two sieves the linear reading is
+the larger size (an arithmetic against a geometric mean of the sieve sizes), by up to
+~6 % on standard sieve sets.
 """
 
 from __future__ import annotations
@@ -11,7 +15,11 @@ import numpy as np
 
 from .models import PSDModel
 
-__all__ = ["PERCENTILES", "grading_indices", "sieve_quantile", "indices_from_sizes"]
+__all__ = ["INTERPOLATIONS", "PERCENTILES", "grading_indices", "indices_from_sizes",
+           "sieve_indices", "sieve_quantile"]
+
+INTERPOLATIONS = ("log", "linear")
+"""How a measured curve is read between sieves: passing linear in log size or in size."""
 
 PERCENTILES: dict[str, float] = {
     "d10": 0.10, "d30": 0.30, "d50": 0.50, "d60": 0.60, "d63_2": 1.0 - np.exp(-1.0),
@@ -36,16 +44,19 @@ def grading_indices(model: PSDModel, theta, dmax=None) -> dict:
     return indices_from_sizes(sizes)
 
 
-def sieve_quantile(size_mm, passing, q) -> np.ndarray:
+def sieve_quantile(size_mm, passing, q, interp: str = "log") -> np.ndarray:
     """Size (mm) at which a measured curve passes fraction ``q``.
 
-    Linear interpolation of passing against log size between the bracketing sieves;
-    NaN where ``q`` lies outside the measured range (no extrapolation).
+    Interpolation of passing between the bracketing sieves, linear in log size
+    (``interp="log"``) or in size (``"linear"``); NaN where ``q`` lies outside the
+    measured range (no extrapolation).
     """
+    if interp not in INTERPOLATIONS:
+        raise ValueError(f"interp must be one of {INTERPOLATIONS}, got {interp!r}")
     size_mm, passing = np.asarray(size_mm, float), np.asarray(passing, float)
     q = np.atleast_1d(np.asarray(q, float))
     out = np.full(q.shape, np.nan)
-    log_d = np.log(size_mm)
+    axis = np.log(size_mm) if interp == "log" else size_mm
     for i, qi in enumerate(q):
         k = np.searchsorted(passing, qi, side="left")
         if passing[0] <= qi <= passing[-1]:
@@ -53,5 +64,13 @@ def sieve_quantile(size_mm, passing, q) -> np.ndarray:
                 out[i] = size_mm[k]
                 continue
             w = (qi - passing[k - 1]) / (passing[k] - passing[k - 1])
-            out[i] = np.exp(log_d[k - 1] + w * (log_d[k] - log_d[k - 1]))
+            x = axis[k - 1] + w * (axis[k] - axis[k - 1])
+            out[i] = np.exp(x) if interp == "log" else x
     return out
+
+
+def sieve_indices(size_mm, passing, interp: str = "log") -> dict:
+    """Characteristic sizes (mm), Cu and Cc of a measured curve (:func:`sieve_quantile`);
+    NaN where an index lies outside the measured range."""
+    sizes = sieve_quantile(size_mm, passing, list(PERCENTILES.values()), interp)
+    return indices_from_sizes(dict(zip(PERCENTILES, sizes)))

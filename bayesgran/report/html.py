@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from html import escape
@@ -9,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..inference.psd_checks import COVERAGE_MIN, K_MAX, psd_verdict
 from ..inference.store import atomic_write_text
+from ..psd.grading import INTERPOLATIONS
 from ..provenance import PREFIX
 from ._html import STAT_HEADER as _STAT_HEADER
 from ._html import Figures as _Figures
@@ -64,6 +67,42 @@ _HOWTO = (
     f"credible interval; r_hat &le; {RHAT_MAX} and ess_bulk &ge; {ESS_MIN} mean the "
     "sampler has converged, flagged (red) cells mean the numbers are not yet reliable.")
 
+_INTERP_LABEL = {"log": "linear in log d", "linear": "linear in d"}
+
+
+def _verdict(idata) -> dict:
+    """The run's verdict (``posterior.attrs``), recomputed for a result written before
+    it was stored."""
+    text = idata.posterior.attrs.get("verdict")
+    return json.loads(text) if text else psd_verdict(idata)
+
+
+def _status_cell(status) -> str:
+    if status == "misses":
+        return _cell("misses", "flag")
+    return _cell({"brackets": "yes", "undefined": "&mdash;"}.get(status, "&mdash;"))
+
+
+def _verdict_html(idata) -> str:
+    """Does the calibration describe its curves: coverage, Pareto k, index agreement."""
+    v = _verdict(idata)
+    inside, n = v["coverage_total"]
+    k_bad = sum(v["pareto_k_bad"].values())
+    facts = (f"{inside} of {n} sieve points ({100 * inside / max(n, 1):.0f} %) inside their "
+             f"90 % predictive band (about 90 % expected, a curve below "
+             f"{100 * COVERAGE_MIN:.0f} % fails); {k_bad} LOO term(s) with Pareto k &gt; "
+             f"{K_MAX}; grading indices: "
+             f"{sum(r['status'] == 'misses' for r in v['agreement'])} of "
+             f"{sum(r['status'] != 'undefined' for r in v['agreement'])} checked outside "
+             "their 90 % interval.")
+    if v["ok"]:
+        return f'<p class="ok"><b>Agreement with the data:</b> {facts}</p>'
+    items = "".join(f"<li><b>{escape(label)}</b>: {escape('; '.join(reasons))}</li>"
+                    for label, reasons in v["failing"].items())
+    return (f'<div class="note"><b>Agreement with the data: {len(v["failing"])} of '
+            f'{len(v["coverage"])} curve(s) fail.</b> {facts}<ul>{items}</ul></div>')
+
+
 def _divergence_note(idata) -> str:
     div = divergences(idata)
     if div is None:
@@ -104,12 +143,17 @@ def _summary_section(idata, sections: Sections) -> tuple[str, list]:
                      f"{escape(f)}</p>" for s, f in fits.items() if isinstance(f, str))
     grading = grading_names(idata)
     g_rows = summary_rows(idata, grading) if grading else []
-    sieve = {s: sieve_grading(idata, s) for s in labels}
-    table_g = _table(_STAT_HEADER + ["from sieve data"],
-                     [_stat_cells(r) + [_cell(_num(sieve[r.sample][r.var]), title=(
-                         "" if math.isfinite(sieve[r.sample][r.var])
-                         else "outside the measured range of the curve"))]
-                      for r in g_rows])
+    chosen = idata.constant_data.attrs.get("spec_d_interp", "log")
+    order = [chosen] + [i for i in INTERPOLATIONS if i != chosen]
+    sieve = {(s, i): sieve_grading(idata, s, i) for s in labels for i in INTERPOLATIONS}
+    status = {(r["sample"], r["index"]): r["status"] for r in _verdict(idata)["agreement"]}
+    table_g = _table(
+        _STAT_HEADER + [f"sieve data, {_INTERP_LABEL[i]}" + (" (scene)" if i == chosen else "")
+                        for i in order] + ["agrees"],
+        [_stat_cells(r) + [_cell(_num(sieve[r.sample, i][r.var]), title=(
+            "" if math.isfinite(sieve[r.sample, i][r.var])
+            else "outside the measured range of the curve")) for i in order]
+         + [_status_cell(status.get((r.sample, r.var)))] for r in g_rows])
     html = (
         sections.h2("summary", "Parameter summary")
         + "<p>Posterior mean, sd and 90 % credible interval (5 %-95 % quantiles) of the PSD "
@@ -118,8 +162,12 @@ def _summary_section(idata, sections: Sections) -> tuple[str, list]:
         + table_p + failed
         + "<h3>Grading indices</h3><p>Characteristic sizes (mm) and Cu = d60/d10, "
         "Cc = d30&sup2;/(d10&middot;d60) of the calibrated curve, next to the values read "
-        "from the raw sieve data (linear interpolation of passing in log size, including "
-        "100 % at dmax; &mdash; where outside the measured range).</p>"
+        "from the raw sieve data (including 100 % at dmax; &mdash; where outside the "
+        "measured range) in both conventions labs use between sieves: passing linear in "
+        "log size and linear in size (the scene's choice first, [data] d_interp). "
+        "<i>agrees</i>: the 90 % interval reaches the data's value within the range of "
+        "the two conventions; <i>misses</i> is a calibration that does not describe "
+        "its data there.</p>"
         + table_g + _flag_notes(rows + g_rows) + _divergence_note(idata))
     return html, rows + g_rows
 
@@ -144,11 +192,11 @@ def _header(idata, rows, heading: str) -> str:
     n_flag = sum(r.bad_rhat or r.bad_ess for r in rows)
     div = divergences(idata)
     n_div = 0 if div is None else div[0]
-    status = (f'<p class="note"><b>Diagnostics:</b> {n_flag} flagged quantities, {n_div} '
+    status = (f'<p class="note"><b>Sampling:</b> {n_flag} flagged quantities, {n_div} '
               "divergent transitions; see the <a href='#summary'>parameter summary</a>.</p>"
               if n_flag or n_div else
-              '<p class="ok"><b>Diagnostics:</b> r_hat, ess_bulk and divergences all OK.</p>')
-    return f'{heading}{meta}{status}<p class="howto">{_HOWTO}</p>'
+              '<p class="ok"><b>Sampling:</b> r_hat, ess_bulk and divergences all OK.</p>')
+    return f'{heading}{meta}{status}{_verdict_html(idata)}<p class="howto">{_HOWTO}</p>'
 
 
 def _ppc_text(idata) -> str:

@@ -14,8 +14,9 @@ from itertools import product
 import numpy as np
 
 from .._arviz import ESS_MIN, RHAT_MAX, az
+from ..inference.psd_checks import observed_points as _observed_points
 from ..psd.fit import ClassicalFit, fit_least_squares
-from ..psd.grading import PERCENTILES, indices_from_sizes, sieve_quantile
+from ..psd.grading import PERCENTILES, sieve_indices
 from ..psd.models import PSDModel, get_model
 
 __all__ = ["RHAT_MAX", "ESS_MIN", "NOISE", "GRADING", "SummaryRow", "Coverage",
@@ -68,17 +69,9 @@ def grading_names(idata) -> list[str]:
 
 
 def observed_points(idata, sample) -> tuple[np.ndarray, np.ndarray, float]:
-    """Observed sieve curve of one sample: ``(size_mm, passing, dmax)``.
-
-    The sieves the curve has (padding removed) are followed by the point
-    ``(dmax, 1)``: the curve passes 100 % at the largest particle size.
-    """
-    label = sample_label(idata, sample)
-    size = idata.constant_data["size_mm"].sel(sample=label).values
-    passing = idata.observed_data["passing_obs"].sel(sample=label).values
-    dmax = float(idata.constant_data["dmax"].sel(sample=label))
-    keep = np.isfinite(size) & np.isfinite(passing)
-    return np.append(size[keep], dmax), np.append(passing[keep], 1.0), dmax
+    """Observed sieve curve of one sample with the point ``(dmax, 1)`` appended
+    (:func:`bayesgran.inference.psd_checks.observed_points`)."""
+    return _observed_points(idata, sample_label(idata, sample))
 
 
 def classical_fit(idata, sample) -> ClassicalFit | str:
@@ -88,8 +81,10 @@ def classical_fit(idata, sample) -> ClassicalFit | str:
     the data do not allow a fit (e.g. fewer than 3 usable sieves).
     """
     size, passing, dmax = observed_points(idata, sample)
+    n = size.size - np.isfinite(dmax)  # the sieves, without the (dmax, 1) point
     try:
-        return fit_least_squares(psd_model(idata), size[:-1], passing[:-1], dmax)
+        return fit_least_squares(psd_model(idata), size[:n], passing[:n],
+                                 dmax if np.isfinite(dmax) else None)
     except ValueError as err:
         return str(err)
 
@@ -156,15 +151,15 @@ def summary_rows(idata, var_names) -> list[SummaryRow]:
     return rows
 
 
-def sieve_grading(idata, sample) -> dict[str, float]:
-    """Grading indices of the raw sieve curve (incl. the dmax point), log-interpolated.
+def sieve_grading(idata, sample, interp: str = "log") -> dict[str, float]:
+    """Grading indices of the raw sieve curve (incl. the dmax point), interpolated
+    between sieves by ``interp`` (:data:`bayesgran.psd.grading.INTERPOLATIONS`).
 
     NaN where the index lies outside the measured range (e.g. d10 when the finest
     sieve passes more than 10 %).
     """
     size, passing, _ = observed_points(idata, sample)
-    sizes = dict(zip(PERCENTILES, sieve_quantile(size, passing, list(PERCENTILES.values()))))
-    return indices_from_sizes(sizes)
+    return sieve_indices(size, passing, interp)
 
 
 def divergences(idata) -> tuple[int, int] | None:

@@ -157,13 +157,15 @@ class PsdAdapter:
         return float(truth[slot.name])
 
     def simulate(self, truth, rng):
-        """One sieve curve per scene curve, on its sieves, with 100 % at its dmax."""
+        """One sieve curve per scene curve, on its sieves, with 100 % at its dmax, drawn
+        from the scene's likelihood (its class floor included)."""
         psd, arr = self.spec.psd_model(), self.design
         curves = []
         for i, sample in enumerate(arr.samples):
             sizes, dmax = arr.sieve_mm[arr.present[i]], float(arr.dmax[i])
             theta = {p: np.float64(self._value(truth, p, i)) for p in psd.params}
-            passing = simulate_passing(class_probabilities(psd, theta, sizes, dmax),
+            passing = simulate_passing(class_probabilities(psd, theta, sizes, dmax,
+                                                           self.spec.floor),
                                        self._value(truth, "concentration", i),
                                        self.spec.resolution, rng)
             curves.append(sieve_curve(np.append(sizes, dmax), np.append(passing, 1.0),
