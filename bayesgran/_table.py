@@ -14,7 +14,9 @@ reader keywords, which mirror a scene's TOML table (one per data block)::
     cleaning = { merge_repeated = true, backward_tolerance = 0.002 }
 
 * ``header_line``: the lines before it (after any ``#`` comment lines) are metadata
-  lines ``label,value`` (trailing empty cells allowed, as Excel leaves them). Without
+  lines ``label,value`` (trailing empty cells allowed, as Excel leaves them); a line
+  that ``metadata`` does not map is kept as it is, whatever its cells (a lab sheet's
+  side notes). Without
   it, leading lines whose label is a key of ``metadata`` are metadata lines and the
   next line is the header.
 * ``columns``: lab column name (matched case- and whitespace-insensitively) ->
@@ -301,15 +303,20 @@ class Table:
         seen = set()
         for line, cells in found[:head]:
             label, value = cells[0], cells[1] if len(cells) > 1 else ""
+            target = wanted.get(_norm(label))
+            if target is None:  # kept as it is: a lab sheet's side notes are no error
+                filled = [c for c in cells[1:] if c]
+                self.info[label or f"line {line}"] = (meta_value(value) if len(filled) <= 1
+                                                      and not any(cells[2:])
+                                                      else ", ".join(filled))
+                seen.add(_norm(label))
+                continue
             if len(cells) < 2 or any(cells[2:]):
-                self.add("a metadata line must read label,value (further cells empty); "
-                         f"found {sum(1 for c in cells if c)} non-empty cells", line)
+                self.add(f"the metadata line {label!r} must read label,value (further cells "
+                         f"empty); found {sum(1 for c in cells if c)} non-empty cells", line)
                 continue
             seen.add(_norm(label))
-            target = wanted.get(_norm(label))
-            if target is None:
-                self.info[label] = meta_value(value)
-            elif target.lower() not in self.schema.fields:
+            if target.lower() not in self.schema.fields:
                 self.add(f"metadata maps {label!r} to {target!r}, which is not a per-test "
                          f"field of this reader; fields: {self._field_list()}", line, label)
             else:

@@ -36,7 +36,7 @@ reading, as the rows cannot be read without one. Each row is checked on its own
 sample name belongs to no curve. Within a curve, sizes are checked for duplicates,
 and values for their range and for passing decreasing with size, on the rows whose
 cells are readable (the first row of a repeated size stands for it). The checks
-that need the whole curve (at least 3 sieves, sizes that look like micrometres, one
+that need the whole curve (at least 3 sieves, sizes above 1000 mm, one
 pan row and the sum of the retained amounts, ``total_mass_g``) are made only on a
 curve whose every row passed its own checks and whose sizes are distinct, and only
 if every row names its sample (an unnamed row may belong to any curve).
@@ -66,10 +66,9 @@ _VALUE_COLUMNS = {  # name: (label in messages, unit suffix)
     "retained_pct": ("percent retained", " %"), "mass_g": ("retained mass", " g")}
 _RETAINED = ("retained_pct", "mass_g")
 _RESERVED = frozenset({"sample", "size", *_SIZE_SCALE, *_VALUE_COLUMNS})
-_UM_SERIES = frozenset({20, 25, 32, 38, 45, 53, 63, 75, 90, 106, 125, 150, 180, 212, 250, 300,
-                        355, 425, 500, 600, 710, 850, 1000, 1180, 1400, 1700, 2000, 2360,
-                        2800, 3350, 4000, 4750})
-_SCHEMA = Schema({key: key for key in ("sample", *_SIZE_SCALE, *_VALUE_COLUMNS)}, others=True)
+_MAX_SIEVE_MM = 1000.0  # largest screen aperture accepted in a size_mm column
+_SCHEMA = Schema({key: key for key in ("sample", *_SIZE_SCALE, *_VALUE_COLUMNS)},
+                 fields=frozenset({"sample"}), others=True)
 _MASS_LIMIT_PCT = 0.3  # ASTM C136, percent of total_mass_g
 _PERCENT_SUM_LIMIT = 0.5  # percentage points
 _EPS = 1e-9
@@ -135,11 +134,15 @@ class SieveData:
         One curve per sample.
     header : tuple of str
         The ``#`` comment lines at the top of the file, without the ``# ``.
+    cleaning : tuple of CleaningRecord
+        The rows the reader dropped or merged by rule (module docstring), and those of
+        an opted-in cleaning policy.
     """
 
     path: str
     curves: tuple[SieveCurve, ...]
     header: tuple[str, ...] = ()
+    cleaning: tuple = ()
 
     def __len__(self) -> int:
         return len(self.curves)
@@ -219,13 +222,18 @@ class _Row:
         return not (math.isnan(self.size) or math.isnan(self.value))
 
 
-def read_sieve_csv(path: str | os.PathLike) -> SieveData:
+def read_sieve_csv(path: str | os.PathLike, **layout) -> SieveData:
     """Read and validate a CSV file of sieve analyses.
 
     Parameters
     ----------
     path : str or os.PathLike
         CSV file in the layout described in the module docstring.
+    **layout
+        The lab's layout, as a scene's ``[data.format.sieve]`` gives it:
+        ``header_line``, ``columns`` (lab name -> canonical name or "ignore"),
+        ``metadata``, ``constants`` (e.g. ``sample = "Dobrany"`` for a one-curve file)
+        (:mod:`bayesgran._table`).
 
     Returns
     -------
@@ -245,7 +253,11 @@ def read_sieve_csv(path: str | os.PathLike) -> SieveData:
         If the file breaks any rule: every problem (module docstring), each naming
         the line and column; a :class:`~bayesgran.errors.DataError`.
     """
-    table = Table(path, _SCHEMA)
+    if "cleaning" in layout:
+        raise DataError("sieve files take no cleaning policy: their rows are skipped or "
+                        "merged by rule (pan rows passing 0, identical repeated points), "
+                        "each listed; drop 'cleaning' from [data.format.sieve]", path)
+    table = Table(path, _SCHEMA, **layout)
     ctx, columns = _parse_header(table)
     groups: dict[str, list[_Row]] = {}
     unnamed = False  # a row without a sample name may belong to any curve
@@ -255,10 +267,11 @@ def read_sieve_csv(path: str | os.PathLike) -> SieveData:
             unnamed = True
         else:
             groups.setdefault(parsed.sample, []).append(parsed)
-    curves = tuple(_build_curve(ctx, name, group, _sample_metadata(ctx, group),
-                                whole=not unnamed) for name, group in groups.items())
+    curves = tuple(_build_curve(ctx, name, _by_rule(ctx, table, group),
+                                _sample_metadata(ctx, group), whole=not unnamed)
+                   for name, group in groups.items())
     ctx.log.check()
-    return SieveData(table.path, curves, table.header)
+    return SieveData(table.path, curves, table.header, tuple(table.cleaning))
 
 
 def sieve_curve(size_mm, passing, sample: str = "curve",
@@ -363,7 +376,8 @@ def _parse_header(table: Table) -> tuple[_Context, _Columns]:
         table.add(f"expected exactly one value column, one of {', '.join(_VALUE_COLUMNS)} "
                   f"(columns found: {found})", line)
     table.check()
-    columns = _Columns(sizes[0], values[0], "sample" if "sample" in keys else None,
+    named = "sample" in keys or "sample" in table.fixed  # a column, or a constant
+    columns = _Columns(sizes[0], values[0], "sample" if named else None,
                        tuple((key, table.label(key)) for key in keys if key not in _RESERVED))
     names = {key: table.label(key) for key in (sizes[0], values[0], "sample")
              if key in table.index}
@@ -391,9 +405,11 @@ def _checked_row(ctx: _Context, row: _Row) -> _Row:
     """`row` after the rules it breaks on its own (pan placement, size sign, negative
     amounts), ``ok`` if it is readable and breaks none."""
     before = len(ctx.log.problems)
-    if row.size == 0 and ctx.value_column not in _RETAINED:
-        ctx.add_row(f"pan row (size {row.size_text!r}) in a {ctx.value_column} layout: passing "
-                    "at size 0 is meaningless; a pan row is only allowed with retained_pct or "
+    if (row.size == 0 and ctx.value_column not in _RETAINED
+            and (row.value != 0 or row.line is None)):
+        ctx.add_row(f"pan row (size {row.size_text!r}) in a {ctx.value_column} layout with "
+                    f"{row.value_text}{ctx.value_unit} passing: passing at size 0 can only be "
+                    "0 (such a row is skipped); a pan row holding mass needs retained_pct or "
                     "mass_g", row, ctx.size_column)
     if row.size < 0:
         ctx.add_row(f"sieve size must be > 0 (got {row.size_text} {ctx.size_unit})",
@@ -414,6 +430,29 @@ def _sample_metadata(ctx: _Context, rows: list[_Row]) -> dict:
                             f"here but {first.meta[name]!r} at line {first.line}", row.line,
                             name)
     return {name: meta_value(text) for name, text in first.meta.items() if text}
+
+
+def _by_rule(ctx: _Context, table: Table, rows: list[_Row]) -> list[_Row]:
+    """The rows of one curve without those that carry nothing, each listed in
+    ``table.cleaning``: a pan row passing 0 in a passing layout (0 passes size 0 by
+    definition), and a repeat of a point with the same size and value (where a sieve
+    and a hydrometer curve meet)."""
+    kept: list[_Row] = []
+    for row in rows:
+        if row.size == 0 and ctx.value_column not in _RETAINED and row.value == 0:
+            table.record(row.line, "pan_row", "dropped",
+                         f"pan row ({row.size_text!r}, {row.value_text}{ctx.value_unit}) of "
+                         f"sample {row.sample!r}: passing 0 at size 0 carries no information")
+            continue
+        same = next((k for k in kept if k.readable and row.readable and k.size == row.size
+                     and k.value == row.value), None)
+        if same is not None:
+            table.record(row.line, "identical_duplicate", "merged",
+                         f"{row.size_text} {ctx.size_unit}, {row.value_text}{ctx.value_unit} "
+                         f"of sample {row.sample!r} repeats line {same.line}")
+            continue
+        kept.append(row)
+    return kept
 
 
 def _build_curve(ctx: _Context, name: str, rows: list[_Row], metadata: dict,
@@ -456,18 +495,19 @@ def _distinct_sizes(ctx: _Context, name: str, sieves: list[_Row]) -> list[_Row]:
 
 
 def _check_sieve_set(ctx: _Context, name: str, sieves: list[_Row], first: _Row) -> None:
-    """At least 3 sieves, and sizes in millimetres that do not look like micrometres."""
+    """At least 3 sieves, and sizes in millimetres no larger than :data:`_MAX_SIEVE_MM`
+    (standard sieves stop at 125 mm, field screens for rockfill and ballast at ~1000 mm;
+    a larger "mm" size is a micrometre or a unit slip)."""
     if len(sieves) < 3:
         ctx.add_row(f"sample {name!r} has {len(sieves)} sieve size(s); at least 3 are needed",
                     first, ctx.size_column)
         return
     top = sieves[-1]
-    standard = all(row.size.is_integer() and int(row.size) in _UM_SERIES for row in sieves)
-    if ctx.size_column == "size_mm" and (top.size > 500 or (top.size > 20 and standard)):
-        reason = ("larger than 500 mm" if top.size > 500
-                  else "and all sizes are standard sieve apertures in micrometres")
-        ctx.add_row(f"sizes look like micrometres (largest {top.size_text} mm, {reason}); if "
-                    "they are micrometres, rename the column to size_um", top, "size_mm")
+    if ctx.size_column == "size_mm" and top.size > _MAX_SIEVE_MM:
+        ctx.add_row(f"sieve size {top.size_text} mm is larger than {_MAX_SIEVE_MM:g} mm, the "
+                    "largest screen in use; if the sizes are micrometres, rename the column "
+                    "to size_um (or map it there in [data.format.sieve] columns)", top,
+                    "size_mm")
 
 
 def _checked_passing(ctx: _Context, sieves: list[_Row]) -> np.ndarray:

@@ -24,7 +24,8 @@ def load_data(scene):
         if scene.kind == "triaxial":
             return tests, iso, oed
         from .io import read_sieve_csv
-        return tests, iso, list(read_sieve_csv(scene.psd_path))
+        sieve = read_sieve_csv(scene.psd_path, **_layout(scene, "sieve"))
+        return tests, iso, _Curves(sieve.curves, sieve.cleaning)
     if scene.kind == "breakage_matrix":
         from .evolution.matrix import read_breakage_matrices, read_mixtures
         matrices = read_breakage_matrices(scene.data_path)
@@ -36,14 +37,27 @@ def load_data(scene):
         mixtures = read_mixtures(scene.mixtures_path) if scene.mixtures_path else None
         return [matrices[n] for n in names], mixtures
     from .io import read_sieve_csv
-    data = read_sieve_csv(scene.data_path)
+    data = read_sieve_csv(scene.data_path, **_layout(scene, "sieve"))
     if scene.samples is None:
-        return list(data.curves)
+        return _Curves(data.curves, data.cleaning)
     missing = [s for s in scene.samples if s not in data.samples()]
     if missing:
         raise SceneError(f"samples {missing} are not in {scene.data_path}; it has "
                          f"{data.samples()}", scene.path, "data.samples")
-    return [data[s] for s in scene.samples]
+    return _Curves((data[s] for s in scene.samples), data.cleaning)
+
+
+class _Curves(list):
+    """The sieve curves of a scene, with the reader's cleaning records (``cleaning``)."""
+
+    def __init__(self, curves, cleaning=()):
+        super().__init__(curves)
+        self.cleaning = tuple(cleaning)
+
+
+def _layout(scene, block: str) -> dict:
+    """The reader keywords of ``[data.format.<block>]`` (empty without one)."""
+    return (scene.formats or {}).get(block, {})
 
 
 def _triaxial_data(scene):
@@ -76,7 +90,9 @@ def cleaning_records(data) -> list[dict]:
 
     records = []
     for block in data if isinstance(data, tuple) else (data,):
-        for dataset in block if isinstance(block, list) else ():
+        datasets = [block] if isinstance(block, _Curves) else (
+            block if isinstance(block, list) else ())
+        for dataset in datasets:
             records += [{**asdict(r), "path": Path(r.path).name if r.path else ""}
                         for r in getattr(dataset, "cleaning", ())]
     return records

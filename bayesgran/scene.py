@@ -10,6 +10,8 @@ an optional model comparison and the output folder::
     [data]
     path = "../data/bard1993_synthetic.csv"   # relative to the scene file
     samples = ["VS=20MPa"]                    # default: every curve in the file
+    d_interp = "log"                          # sieve-data indices between sieves: "log"
+                                              # (passing linear in log d) or "linear"
 
     [model]
     psd = "tong"                       # tong, ggsm, gaudin_meloy, fredlund, rosin_rammler,
@@ -21,6 +23,8 @@ an optional model comparison and the output folder::
     [likelihood]
     kind = "dirichlet_multinomial"     # or "normal"
     resolution = 0.001                 # mass unit, fraction of the sample
+    class_floor = 0.001                # smallest expected class fraction (default:
+                                       # resolution; 0: plain Dirichlet-multinomial)
     noise_per_sample = false           # true: a noise parameter per curve
 
     [priors]
@@ -122,6 +126,7 @@ from .inference.derived import IndexSpec
 from .inference.evolution import EvolutionSpec, LawSpec, default_law_priors
 from .inference.priors import ALLOWED_DISTS, default_priors
 from .inference.sieve import LIKELIHOODS
+from .psd.grading import INTERPOLATIONS
 from .psd.models import MODELS
 
 __all__ = ["Scene", "load_scene"]
@@ -129,9 +134,11 @@ __all__ = ["Scene", "load_scene"]
 _SCHEMA = {
     "scene": {"name": str, "description": str, "kind": str},
     "data": {"path": (str, list), "samples": list, "mixtures": str, "replicates": list,
-             "isotropic": str, "oedometer": str, "psd": str, "format": dict},
+             "isotropic": str, "oedometer": str, "psd": str, "format": dict,
+             "d_interp": str},
     "model": {"psd": str, "shared": list, "dmax_mm": float, "fredlund_dm_mm": float},
-    "likelihood": {"kind": str, "resolution": float, "noise_per_sample": bool},
+    "likelihood": {"kind": str, "resolution": float, "class_floor": float,
+                   "noise_per_sample": bool},
     "priors": None,  # free-form: parameter name -> prior spec, checked when the model is built
     "sampler": {"method": str, "nuts_sampler": str, "draws": int, "tune": int, "chains": int,
                 "cores": int, "target_accept": float, "random_seed": int},
@@ -224,6 +231,14 @@ def _did_you_mean(word: str, choices) -> str:
     lower = {str(c).lower(): str(c) for c in choices}
     close = difflib.get_close_matches(str(word).lower(), list(lower), n=1, cutoff=0.6)
     return f" (did you mean '{lower[close[0]]}'?)" if close else ""
+
+
+def _choice(value, choices, path: Path, key: str) -> str:
+    """``value`` if it is one of ``choices``, else a SceneError naming ``key``."""
+    if value not in choices:
+        raise SceneError(f"must be one of {list(choices)}, got {value!r}"
+                         f"{_did_you_mean(str(value), choices)}", path, key)
+    return value
 
 
 def _unknown_key(key: str, valid, path: Path, dotted: str, where: str) -> SceneError:
@@ -525,9 +540,15 @@ def _kind(raw: dict, path: Path) -> str:
     if kind != "breakage_matrix" and ({"mixtures", "replicates"} & set(data)):
         raise SceneError("mixtures and replicates are keys of breakage_matrix scenes", path,
                          "data")
-    for key in ("isotropic", "oedometer", "format"):
+    for key in ("isotropic", "oedometer"):
         if kind not in _TRIAXIAL_KINDS and key in data:
             raise SceneError(f"{key} is a key of triaxial scenes", path, f"data.{key}")
+    blocks = ({"sieve"} if kind in ("psd", "markov", "joint_triaxial_psd") else set()) | (
+        set(_FORMAT_BLOCKS) - {"sieve"} if kind in _TRIAXIAL_KINDS else set())
+    for block in data.get("format", {}) if isinstance(data.get("format"), dict) else ():
+        if block in _FORMAT_BLOCKS and block not in blocks:
+            raise SceneError(f"[data.format.{block}] does not apply to a '{kind}' scene; it "
+                             f"takes {sorted(blocks) or 'none'}", path, f"data.format.{block}")
     if kind == "joint_triaxial_psd" and "oedometer" in data:
         raise SceneError("the joint triaxial + PSD model has no oedometer block yet; use a "
                          "triaxial scene for oedometer data", path, "data.oedometer")
@@ -675,6 +696,10 @@ def _psd_spec(raw: dict, path: Path) -> CalibrationSpec:
     if not 0 < resolution <= 0.05:
         raise SceneError(f"must be in (0, 0.05] (fraction of mass), got {resolution}",
                          path, "likelihood.resolution")
+    floor = lik.get("class_floor")
+    if floor is not None and not 0 <= floor <= 0.01:
+        raise SceneError(f"must be in [0, 0.01] (fraction of mass per sieve class), got "
+                         f"{floor}", path, "likelihood.class_floor")
     noise = tuple(NOISE_PARAMETERS.values())
     params = set(MODELS[psd].params) | set(noise)
     shared = _str_list(model.get("shared", []), path, "model.shared", params)
@@ -683,6 +708,9 @@ def _psd_spec(raw: dict, path: Path) -> CalibrationSpec:
         shared=tuple(shared) + (() if lik.get("noise_per_sample", False) else noise),
         dmax_mm=_positive(model.get("dmax_mm"), path, "model.dmax_mm"),
         resolution=float(resolution),
+        class_floor=None if floor is None else float(floor),
+        d_interp=_choice(raw.get("data", {}).get("d_interp", "log"), INTERPOLATIONS, path,
+                         "data.d_interp"),
         fredlund_dm_mm=_positive(model.get("fredlund_dm_mm", 0.001), path,
                                  "model.fredlund_dm_mm"))
 
@@ -760,8 +788,9 @@ def _check_units(raw: dict, path: Path) -> None:
         _column_unit(column, "kPa", path, "markov.stress_column")
 
 
-_FORMAT_BLOCKS = ("triaxial", "isotropic", "oedometer")
-"""The data blocks of a triaxial scene whose lab layout ``[data.format.<block>]`` describes."""
+_FORMAT_BLOCKS = ("triaxial", "isotropic", "oedometer", "sieve")
+"""The data blocks whose lab layout ``[data.format.<block>]`` describes (``sieve``: the
+sieve curves of a PSD or markov scene, and a joint scene's ``psd`` file)."""
 _FORMAT_KEYS = {"header_line": int, "columns": dict, "metadata": dict, "constants": dict,
                 "cleaning": dict}
 

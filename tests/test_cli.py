@@ -36,7 +36,7 @@ BAD_CSV = [
      "passing_pct", "missing value"),
     ("missing size", HEAD + "size_mm,passing_pct\n0.1,10\n,20\n0.4,100\n", 4,
      "size_mm", "missing value"),
-    ("size zero", HEAD + "size_mm,passing_pct\n0,0\n0.1,10\n0.2,20\n0.4,100\n", 3,
+    ("size zero", HEAD + "size_mm,passing_pct\n0,5\n0.1,10\n0.2,20\n0.4,100\n", 3,
      "size_mm", "pan row"),
     ("size negative", HEAD + "size_mm,passing_pct\n0.1,10\n-0.2,20\n0.4,100\n", 4,
      "size_mm", "must be > 0"),
@@ -51,8 +51,8 @@ BAD_CSV = [
     ("masses vs total_mass_g",
      HEAD + "size_mm,mass_g,total_mass_g\npan,10,500\n0.1,100,500\n0.2,200,500\n"
      "0.4,100,500\n", 3, "total_mass_g", "total_mass_g is 500 g"),
-    ("micrometres in size_mm", HEAD + "size_mm,passing_pct\n75,10\n150,40\n300,100\n", 5,
-     "size_mm", "look like micrometres"),
+    ("micrometres in size_mm", HEAD + "size_mm,passing_pct\n600,10\n1180,40\n2360,100\n", 5,
+     "size_mm", "larger than 1000 mm"),
     ("several samples, error in the second",
      HEAD + "sample,size_mm,passing_pct\nA,0.1,10\nA,0.2,20\nA,0.4,100\n"
      "B,0.1,10\nB,0.2,20\nB,0.4,100\nB,0.8,99\n", 9, "passing_pct", "must not decrease"),

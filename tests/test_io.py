@@ -261,14 +261,19 @@ def test_rule8_pan_required(tmp_path):
 
 # --- rule 9: unit sanity ------------------------------------------------------------------------
 
-def test_rule9_mm_column_larger_than_500(tmp_path):
-    refuse(tmp_path, "size_mm,passing_pct\n0.3,1\n30,50\n630,100\n", "look like micrometres",
-           "size_um", line=4, column="size_mm")
+def test_rule9_mm_column_larger_than_1000(tmp_path):
+    refuse(tmp_path, "size_mm,passing_pct\n75,1\n150,50\n1180,100\n", "larger than 1000 mm",
+           "rename the column to size_um", line=4, column="size_mm")
 
 
-def test_rule9_mm_column_holding_standard_um_series(tmp_path):
-    refuse(tmp_path, "size_mm,passing_pct\n75,1\n150,50\n300,100\n", "standard sieve apertures",
-           "rename the column to size_um", line=4)
+@pytest.mark.parametrize("sizes", [(20, 25, 63, 90, 125), (75, 150, 300, 600, 1000),
+                                   (0.075, 4.75, 250)])
+def test_rule9_standard_coarse_and_rockfill_sieves_are_accepted(tmp_path, sizes):
+    """Rockfill and ballast screens in mm (20-1000 mm; several are also micrometre
+    apertures, which the old heuristic refused) read as millimetres."""
+    rows = "".join(f"{d},{100 * (i + 1) / len(sizes):g}\n" for i, d in enumerate(sizes))
+    curve = read_sieve_csv(write(tmp_path, "size_mm,passing_pct\n" + rows))[0]
+    np.testing.assert_array_equal(curve.size_mm, sizes)
 
 
 def test_rule9_coarse_mm_sizes_are_accepted(tmp_path):
@@ -284,9 +289,33 @@ def test_rule9_fraction_column_holding_percent(tmp_path):
 # --- rule 10: pan in passing layouts ------------------------------------------------------------
 
 @pytest.mark.parametrize("pan", ["pan", "PAN", "0"])
-def test_rule10_pan_row_in_passing_layout(tmp_path, pan):
-    refuse(tmp_path, f"size_mm,passing_pct\n{pan},0\n0.3,1\n0.6,30\n1.18,100\n", "pan row",
+def test_rule10_pan_row_passing_mass_in_passing_layout(tmp_path, pan):
+    refuse(tmp_path, f"size_mm,passing_pct\n{pan},2\n0.3,1\n0.6,30\n1.18,100\n", "pan row",
            "retained_pct or mass_g", line=2, column="size_mm")
+
+
+@pytest.mark.parametrize("pan", ["pan", "0"])
+def test_rule10_pan_row_passing_0_is_skipped_and_listed(tmp_path, pan):
+    """The crushed-stone lab table ends every curve with (0 mm, 0 %)."""
+    data = read_sieve_csv(write(tmp_path, f"size_mm,passing_pct\n0.3,1\n0.6,30\n1.18,100\n"
+                                          f"{pan},0\n"))
+    np.testing.assert_array_equal(data[0].size_mm, [0.3, 0.6, 1.18])
+    (record,) = data.cleaning
+    assert (record.line, record.rule, record.action) == (5, "pan_row", "dropped")
+    assert "passing 0 at size 0" in record.detail
+
+
+def test_identical_duplicate_point_is_merged_and_listed(tmp_path):
+    """Sieve and hydrometer curves meeting at 0.063 mm with the same value: kept once;
+    the same size with another value stays an error."""
+    data = read_sieve_csv(write(tmp_path, "size_mm,passing_pct\n0.02,5\n0.063,9.5\n"
+                                          "0.063,9.5\n0.5,60\n2,100\n"))
+    np.testing.assert_array_equal(data[0].size_mm, [0.02, 0.063, 0.5, 2.0])
+    (record,) = data.cleaning
+    assert (record.line, record.rule, record.action) == (4, "identical_duplicate", "merged")
+    assert "repeats line 3" in record.detail
+    refuse(tmp_path, "size_mm,passing_pct\n0.02,5\n0.063,9.5\n0.063,9.7\n0.5,60\n2,100\n",
+           "duplicate size 0.063 mm", line=4)
 
 
 # --- metadata -----------------------------------------------------------------------------------
