@@ -3,6 +3,7 @@ with the log Bayes factor where SMC was run."""
 
 from __future__ import annotations
 
+import json
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -103,13 +104,18 @@ def test_smc_comparison_table_of_a_tiny_scene(tmp_path):
             loo = az.loo(fit, var_name="retained")
         assert table.loc[name, "elpd_loo"] == pytest.approx(loo.elpd_loo)
         assert np.isfinite(table.loc[name, "pareto_k_max"])
+        verdict = json.loads(fit.posterior.attrs["verdict"])
+        inside, n = verdict["coverage_total"]
+        assert table.loc[name, "coverage"] == pytest.approx(inside / n)
+        assert 0 <= table.loc[name, "indices_agree"] <= 1
     assert table["log_bayes_factor"].max() == 0.0
     assert (table["log_evidence_sd"] > 0).all()
     idata = fits["tong"]
     idata.add_groups(model_comparison=comparison_dataset(table), warn_on_custom_groups=False)
     back = read_netcdf(write_netcdf(idata, tmp_path / "posterior.nc"))
     ds = back["model_comparison"]
-    assert {"elpd_loo", "pareto_k_max", "log_evidence", "log_bayes_factor"} <= set(ds)
+    assert {"elpd_loo", "pareto_k_max", "coverage", "indices_agree", "log_evidence",
+            "log_bayes_factor"} <= set(ds)
     html = build_report(back, tmp_path / "report").read_text(encoding="utf-8")
     assert "log_bayes_factor" in html and "sequential Monte Carlo" in html
     assert "pareto_k_max" in html

@@ -91,7 +91,8 @@ def test_coverage_counts_points_inside_the_band_and_the_verdict_names_the_curve(
     assert reasons[0].startswith("2 of 3 sieve points")
     assert any(r.startswith("d10 of the data 0.1 - 0.125 outside") for r in reasons)
     lines = verdict_lines(json.dumps(verdict))
-    assert "does not agree with 1 of 1 curve(s)" in lines[0] and lines[1].startswith("  a: ")
+    assert "1 of 1 curve(s) fail the agreement checks" in lines[0]
+    assert lines[1].startswith("  a: ")
 
 
 def test_informative_log_likelihood_drops_padding_and_empty_sieves():
@@ -141,3 +142,12 @@ def test_uniform_sand_with_oversize_grains_brackets_its_cu_only_with_the_class_f
     assert not low[0.0] <= cu_true <= high[0.0]
     assert low[None] <= cu_true <= high[None]
     assert high[None] - low[None] < 1.0
+
+
+def test_high_pareto_k_is_a_note_not_a_failure():
+    verdict = {"coverage": {"a": [9, 10], "b": [10, 10]}, "coverage_total": [19, 20],
+               "pareto_k_max": {"a": 0.5, "b": 1.2}, "pareto_k_bad": {"a": 0, "b": 2},
+               "failing": {}, "agreement": [], "ok": True}
+    (line,) = verdict_lines(verdict)
+    assert line.startswith("bayesgran: note: PSIS-LOO is unreliable (Pareto k > 0.7, max 1.20)")
+    assert line.endswith("at 2 sieve(s) of 1 curve(s): b")

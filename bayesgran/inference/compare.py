@@ -7,7 +7,10 @@ each model predicts the mass retained on a sieve, given the coarser sieves, from
 the rest of the data. The Pareto-k diagnostic of each fit is reported; a model
 with many k > 0.7 terms has an unreliable estimate (ArviZ's ``warning`` column).
 Models are comparable only with the same likelihood and data, which this module
-enforces by building every fit from one :class:`CalibrationSpec`.
+enforces by building every fit from one :class:`CalibrationSpec`. Beside LOO the table
+gives each fit's agreement with the data (:mod:`.psd_checks`): ``coverage``, the share of
+sieve points inside their 90 % predictive band, and ``indices_agree``, the share of the
+checked grading indices whose 90 % interval reaches the sieve data's.
 
 Where the fits were sampled by sequential Monte Carlo (``[sampler] method = "smc"``)
 the same table has the log evidence of each model (its log marginal likelihood, mean
@@ -20,6 +23,7 @@ the priors).
 
 from __future__ import annotations
 
+import json
 import warnings
 from dataclasses import replace
 from typing import Sequence
@@ -34,7 +38,8 @@ from .calibrate import CalibrationSpec, SamplerSettings, calibrate
 __all__ = ["compare_models", "comparison_dataset", "with_evidence"]
 
 _LOO_COLUMNS = ("rank", "elpd_loo", "p_loo", "elpd_diff", "weight", "se", "dse", "warning")
-_EXTRA_COLUMNS = ("pareto_k_max", "log_evidence", "log_evidence_sd", "log_bayes_factor")
+_EXTRA_COLUMNS = ("pareto_k_max", "coverage", "indices_agree", "log_evidence",
+                  "log_evidence_sd", "log_bayes_factor")
 _EVIDENCE = ("log_evidence: log marginal likelihood by SMC, mean over chains "
              "(log_evidence_sd: sd between chains); log_bayes_factor: log_evidence minus "
              "the largest one (nan where a model was not sampled by SMC)")
@@ -114,4 +119,18 @@ def compare_models(curves, models: Sequence[str], spec: CalibrationSpec = Calibr
         loos = {name: _loo(fit) for name, fit in fits.items()}
         table = az.compare(loos, ic="loo")
     table["pareto_k_max"] = [float(loos[name].pareto_k.max()) for name in table.index]
+    verdicts = {name: json.loads(fits[name].posterior.attrs["verdict"]) for name in table.index}
+    table["coverage"] = [_share(verdicts[n]["coverage_total"]) for n in table.index]
+    table["indices_agree"] = [_share(_agreeing(verdicts[n])) for n in table.index]
     return with_evidence(table, fits), fits
+
+
+def _share(counts) -> float:
+    """``inside / total`` of a ``(inside, total)`` pair (nan for none)."""
+    return counts[0] / counts[1] if counts[1] else float("nan")
+
+
+def _agreeing(verdict) -> tuple[int, int]:
+    """(grading indices whose 90 % interval reaches the data's, indices checked)."""
+    checked = [r for r in verdict["agreement"] if r["status"] != "undefined"]
+    return sum(r["status"] == "brackets" for r in checked), len(checked)

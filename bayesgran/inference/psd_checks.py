@@ -15,7 +15,8 @@ well, not whether it describes the sieve curves. Three checks do, per curve:
   7 % of the time at a true 90 %).
 - **Pareto k** of the pointwise PSIS-LOO terms (one per observed sieve): above
   :data:`K_MAX` the LOO estimate of that sieve is unreliable, i.e. the fit depends on
-  that one sieve.
+  that one sieve. Reported, not a failure: with 2-4 parameters on 5-15 sieves a curve
+  often has one such sieve while its band holds all its points.
 
 :func:`psd_verdict` gathers them; ``calibrate`` stores it as JSON in
 ``posterior.attrs["verdict"]``, the CLI prints its warnings on stderr and the report
@@ -75,9 +76,10 @@ def index_agreement(idata, prob: float = 0.9) -> list[dict]:
             if index not in post:
                 continue
             draws = post[index].sel(sample=label).values.ravel()
-            lower, upper = np.nanquantile(draws, q)
+            draws = draws[np.isfinite(draws)]
+            lower, upper = np.quantile(draws, q) if draws.size else (np.nan, np.nan)
             values = [data[i][index] for i in INTERPOLATIONS]
-            if not np.all(np.isfinite(values)):
+            if not (np.all(np.isfinite(values)) and draws.size):
                 status = "undefined"
             else:
                 status = ("brackets" if lower <= max(values) and upper >= min(values)
@@ -90,16 +92,15 @@ def index_agreement(idata, prob: float = 0.9) -> list[dict]:
 def predictive_coverage(idata, prob: float = 0.9) -> dict[str, tuple[int, int]]:
     """Per sample: ``(observed sieve points inside their central prob predictive
     interval, observed points)`` on ``posterior_predictive.passing``."""
-    rep = idata.posterior_predictive["passing"]
+    rep = idata.posterior_predictive["passing"].transpose(..., "sample", "sieve").values
+    rep = rep.reshape(-1, *rep.shape[-2:])
     obs = idata.observed_data["passing_obs"]
-    low, high = (rep.quantile(q, dim=("chain", "draw")).values
-                 for q in ((1 - prob) / 2, (1 + prob) / 2))
     out = {}
     for i, label in enumerate(obs["sample"].values.tolist()):
-        o = obs.values[i]
-        seen = np.isfinite(o)
-        inside = (low[i] <= o) & (o <= high[i]) & seen
-        out[label] = (int(inside.sum()), int(seen.sum()))
+        seen = np.isfinite(obs.values[i])  # padded sieves hold NaN
+        o = obs.values[i][seen]
+        low, high = np.quantile(rep[:, i][:, seen], [(1 - prob) / 2, (1 + prob) / 2], axis=0)
+        out[label] = (int(((low <= o) & (o <= high)).sum()), int(seen.sum()))
     return out
 
 
@@ -127,7 +128,10 @@ def psd_verdict(idata, prob: float = 0.9) -> dict:
 
     Returns ``coverage`` (inside, points) per sample and over all, ``pareto_k_max`` and
     ``pareto_k_bad`` (terms above :data:`K_MAX`) per sample, ``agreement`` (the records of
-    :func:`index_agreement`), ``failing`` (per sample, the reasons it fails) and ``ok``.
+    :func:`index_agreement`), ``failing`` (per sample, the reasons it fails: coverage
+    below :data:`COVERAGE_MIN` or an index that misses) and ``ok``. A high Pareto k does
+    not fail a curve (the fit may describe it well while depending on one sieve); it
+    makes that curve's LOO unreliable and is reported beside the failures.
     """
     coverage = predictive_coverage(idata, prob)
     ks = _pareto_k(idata) or {}
@@ -137,9 +141,6 @@ def psd_verdict(idata, prob: float = 0.9) -> dict:
         reasons = []
         if n and inside / n < COVERAGE_MIN:
             reasons.append(f"{inside} of {n} sieve points inside the 90 % predictive band")
-        bad = [k for k in ks.get(label, []) if not k <= K_MAX]
-        if bad:
-            reasons.append(f"{len(bad)} sieve(s) with Pareto k > {K_MAX} (max {max(bad):.2f})")
         misses = [r for r in agreement if r["sample"] == label and r["status"] == "misses"]
         for r in misses:
             reasons.append(f"{r['index']} of the data {_data_range(r)} outside the posterior "
@@ -165,9 +166,16 @@ def verdict_lines(verdict: dict | str) -> list[str]:
     inside, n = verdict["coverage_total"]
     lines = []
     if verdict["failing"]:
-        lines.append(f"bayesgran: warning: the calibration does not agree with "
-                     f"{len(verdict['failing'])} of {len(verdict['coverage'])} curve(s) "
-                     f"({inside} of {n} sieve points inside their 90 % predictive band):")
+        lines.append(f"bayesgran: warning: {len(verdict['failing'])} of "
+                     f"{len(verdict['coverage'])} curve(s) fail the agreement checks "
+                     f"({inside} of {n} sieve points inside their 90 % predictive band "
+                     "overall):")
     for label, reasons in verdict["failing"].items():
         lines.append(f"  {label}: " + "; ".join(reasons))
+    bad = {k: v for k, v in verdict["pareto_k_bad"].items() if v}
+    if bad:
+        worst = max(verdict["pareto_k_max"][k] for k in bad)
+        lines.append(f"bayesgran: note: PSIS-LOO is unreliable (Pareto k > {K_MAX}, max "
+                     f"{worst:.2f}) at {sum(bad.values())} sieve(s) of {len(bad)} curve(s): "
+                     + ", ".join(bad))
     return lines

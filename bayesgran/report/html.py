@@ -91,7 +91,7 @@ def _verdict_html(idata) -> str:
     facts = (f"{inside} of {n} sieve points ({100 * inside / max(n, 1):.0f} %) inside their "
              f"90 % predictive band (about 90 % expected, a curve below "
              f"{100 * COVERAGE_MIN:.0f} % fails); {k_bad} LOO term(s) with Pareto k &gt; "
-             f"{K_MAX}; grading indices: "
+             f"{K_MAX} (LOO unreliable there, not a failure); grading indices: "
              f"{sum(r['status'] == 'misses' for r in v['agreement'])} of "
              f"{sum(r['status'] != 'undefined' for r in v['agreement'])} checked outside "
              "their 90 % interval.")
@@ -230,7 +230,10 @@ def _comparison_section(idata, figs: _Figures, sections: Sections) -> str:
             "models on the same data (rank 0 predicts held-out sieves best). A difference "
             "elpd_diff smaller than about twice its standard error dse is not decisive; "
             "weight is the stacking weight; pareto_k_max is the largest Pareto k of the "
-            "fit (above 0.7 its LOO estimate is unreliable).</p>" + _table(header, rows))
+            "fit (above 0.7 its LOO estimate is unreliable); coverage is the share of the "
+            "sieve points inside their 90 % predictive band (about 0.9 expected) and "
+            "indices_agree the share of the checked grading indices whose 90 % interval "
+            "reaches the sieve data's.</p>" + _table(header, rows))
     if "log_evidence" in table:
         html += ("<p>log_evidence is each model's log marginal likelihood from sequential "
                  "Monte Carlo (mean over chains, log_evidence_sd the sd between them) and "
