@@ -23,7 +23,7 @@ Column names are case-insensitive and stripped of whitespace.
   ``dmax_mm`` column gives the largest particle size of each curve, which the
   calibration then uses instead of the smallest sieve passing 100 %.  With
   ``mass_g``, a ``total_mass_g`` column is checked against the sum of the masses
-  (ASTM C136: within 0.3 %).
+  (ASTM C136: within 0.3 %, or EN 933-1's 1 % with ``sieving_loss_pct``).
 
 Every broken rule is reported, naming the file, line, column and offending value
 in the file's own units (percent as percent, um as um); all the problems of a file
@@ -58,7 +58,8 @@ from bayesgran._csv import atomic_open, finite_vector, format_value, meta_value
 from bayesgran._table import ProblemLog, Row, Schema, Table, cell_number
 from bayesgran.errors import DataError
 
-__all__ = ["SieveCurve", "SieveData", "read_sieve_csv", "sieve_curve", "write_sieve_csv"]
+__all__ = ["SIEVING_LOSS_PCT", "SieveCurve", "SieveData", "read_sieve_csv", "sieve_curve",
+           "write_sieve_csv"]
 
 _SIZE_SCALE = {"size_mm": 1.0, "size_um": 1e-3}  # to millimetres
 _VALUE_COLUMNS = {  # name: (label in messages, unit suffix)
@@ -69,7 +70,9 @@ _RESERVED = frozenset({"sample", "size", *_SIZE_SCALE, *_VALUE_COLUMNS})
 _MAX_SIEVE_MM = 1000.0  # largest screen aperture accepted in a size_mm column
 _SCHEMA = Schema({key: key for key in ("sample", *_SIZE_SCALE, *_VALUE_COLUMNS)},
                  fields=frozenset({"sample"}), others=True)
-_MASS_LIMIT_PCT = 0.3  # ASTM C136, percent of total_mass_g
+SIEVING_LOSS_PCT = {"ASTM C136": 0.3, "EN 933-1": 1.0}
+"""Largest difference between the sum of the retained masses and the mass sieved
+(``total_mass_g``) that each standard allows, percent of the mass sieved."""
 _PERCENT_SUM_LIMIT = 0.5  # percentage points
 _EPS = 1e-9
 
@@ -172,6 +175,7 @@ class _Context:
     size_column: str
     value_column: str
     names: dict[str, str] = field(default_factory=dict)  # key -> the file's spelling
+    loss_pct: float = SIEVING_LOSS_PCT["ASTM C136"]  # largest sieving loss, % of the mass
 
     @property
     def size_unit(self) -> str:
@@ -222,13 +226,17 @@ class _Row:
         return not (math.isnan(self.size) or math.isnan(self.value))
 
 
-def read_sieve_csv(path: str | os.PathLike, **layout) -> SieveData:
+def read_sieve_csv(path: str | os.PathLike, sieving_loss_pct: float = 0.3,
+                   **layout) -> SieveData:
     """Read and validate a CSV file of sieve analyses.
 
     Parameters
     ----------
     path : str or os.PathLike
         CSV file in the layout described in the module docstring.
+    sieving_loss_pct : float
+        Largest sieving loss accepted with ``total_mass_g``, percent of the mass sieved:
+        0.3 (ASTM C136, the default) or 1.0 (EN 933-1), :data:`SIEVING_LOSS_PCT`.
     **layout
         The lab's layout, as a scene's ``[data.format.sieve]`` gives it:
         ``header_line``, ``columns`` (lab name -> canonical name or "ignore"),
@@ -259,6 +267,7 @@ def read_sieve_csv(path: str | os.PathLike, **layout) -> SieveData:
                         "each listed; drop 'cleaning' from [data.format.sieve]", path)
     table = Table(path, _SCHEMA, **layout)
     ctx, columns = _parse_header(table)
+    ctx = replace(ctx, loss_pct=float(sieving_loss_pct))
     groups: dict[str, list[_Row]] = {}
     unnamed = False  # a row without a sample name may belong to any curve
     for index, row in enumerate(table.rows):
@@ -571,9 +580,12 @@ def _check_total_mass(ctx: _Context, total: float, metadata: dict, first: _Row) 
                     first, key)
         return
     difference = abs(total - expected) / expected * 100
-    if difference > _MASS_LIMIT_PCT + _EPS:
+    if difference > ctx.loss_pct + _EPS:
+        named = next((f" ({k})" for k, v in SIEVING_LOSS_PCT.items() if v == ctx.loss_pct), "")
         ctx.add_row(f"retained masses sum to {total:g} g but total_mass_g is {expected:g} g "
-                    f"(difference {difference:.2f} %, limit {_MASS_LIMIT_PCT} %)", first, key)
+                    f"(difference {difference:.2f} %, limit {ctx.loss_pct:g} %{named}; "
+                    "EN 933-1 allows 1 %: [data.format.sieve] sieving_loss_pct = 1.0)",
+                    first, key)
 
 
 def _check_writable(curves: tuple[SieveCurve, ...], lines: tuple[str, ...]) -> list[str]:

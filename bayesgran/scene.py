@@ -792,6 +792,7 @@ _FORMAT_BLOCKS = ("triaxial", "isotropic", "oedometer", "sieve")
 """The data blocks whose lab layout ``[data.format.<block>]`` describes (``sieve``: the
 sieve curves of a PSD or markov scene, and a joint scene's ``psd`` file)."""
 _FORMAT_KEYS = {"header_line": int, "columns": dict, "metadata": dict, "constants": dict,
+                "sieving_loss_pct": float,
                 "cleaning": dict}
 
 
@@ -828,6 +829,10 @@ def _data_formats(data: dict, path: Path) -> dict | None:
             if name not in _FORMAT_KEYS:
                 raise _unknown_key(name, _FORMAT_KEYS, path, f"{key}.{name}", f"[{key}]")
             _check_value(value, _FORMAT_KEYS[name], path, f"{key}.{name}")
+            if name == "sieving_loss_pct" and (block != "sieve" or not 0 < value <= 5):
+                raise SceneError("sieving_loss_pct (percent of the mass sieved, in (0, 5]: "
+                                 "0.3 ASTM C136, 1.0 EN 933-1) belongs to [data.format.sieve]",
+                                 path, f"{key}.{name}")
             if name in ("columns", "metadata"):
                 bad = [k for k, v in value.items() if not isinstance(v, str)]
                 if bad:

@@ -247,7 +247,15 @@ def test_rule7_pan_does_not_count_as_sieve(tmp_path):
 def test_rule8_masses_do_not_match_total(tmp_path):
     text = "size_mm,mass_g,total_mass_g\npan,10,101\n0.3,20,101\n0.6,30,101\n1.18,40,101\n"
     refuse(tmp_path, text, "retained masses sum to 100 g but total_mass_g is 101 g",
-           "difference 0.99 %", "limit 0.3 %", line=2, column="total_mass_g")
+           "difference 0.99 %", "limit 0.3 % (ASTM C136)", "sieving_loss_pct = 1.0",
+           line=2, column="total_mass_g")
+
+
+def test_rule8_en_933_1_sieving_loss_of_1_percent_by_option(tmp_path):
+    """0.99 % lost: refused under ASTM C136 (0.3 %), accepted under EN 933-1 (1 %)."""
+    text = "size_mm,mass_g,total_mass_g\npan,10,101\n0.3,20,101\n0.6,30,101\n1.18,40,101\n"
+    curve = read_sieve_csv(write(tmp_path, text), sieving_loss_pct=1.0)[0]
+    np.testing.assert_allclose(curve.passing, [0.1, 0.3, 0.6])
 
 
 def test_rule8_retained_percent_do_not_sum_to_100(tmp_path):

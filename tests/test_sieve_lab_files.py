@@ -86,3 +86,19 @@ def test_a_sieve_format_belongs_to_sieve_scenes(tmp_path):
         load_scene(write_scene(tmp_path, text))
     with pytest.raises(DataError, match="no cleaning policy"):
         read_sieve_csv(DATA / "bard1993_synthetic.csv", cleaning={"merge_repeated": True})
+
+
+def test_sieving_loss_tolerance_is_a_sieve_format_value(tmp_path):
+    data = tmp_path / "masses.csv"
+    data.write_text("size_mm,mass_g,total_mass_g\npan,10,101\n0.3,20,101\n0.6,30,101\n"
+                    "1.18,40,101\n2.36,0,101\n")
+    text = f'[scene]\nname = "s"\n[data]\npath = "{data}"\n'
+    with pytest.raises(DataError, match="limit 0.3 % \\(ASTM C136\\)"):
+        load_data(load_scene(write_scene(tmp_path, text)))
+    scene = load_scene(write_scene(tmp_path, text + "[data.format.sieve]\n"
+                                               "sieving_loss_pct = 1.0   # EN 933-1\n"))
+    (curve,) = load_data(scene)
+    assert curve.passing[-1] == 1.0
+    bad = text + "[data.format.sieve]\nsieving_loss_pct = 0\n"
+    with pytest.raises(SceneError, match="sieving_loss_pct"):
+        load_scene(write_scene(tmp_path, bad))
