@@ -201,8 +201,10 @@ def cell_number(log: ProblemLog, text: str, label: str | None, line: int | None,
     if not text:
         log.add(f"missing {label or 'value'} (empty cell){empty_hint}", line, column)
     elif value is None:
-        log.add(f"{label} {text!r} is not a number" if label else f"{text!r} is not a number",
-                line, column)
+        hint = (f" (a decimal comma? write {text.replace(',', '.')})"
+                if parse_number(text.replace(",", ".")) is not None else "")
+        log.add((f"{label} {text!r} is not a number" if label else f"{text!r} is not a number")
+                + hint, line, column)
     return math.nan if value is None else value
 
 

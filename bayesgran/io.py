@@ -12,11 +12,14 @@ then a header row, then one row per sieve::
 
 Column names are case-insensitive and stripped of whitespace.
 
-* size: ``size_mm`` (mm) or ``size_um`` (micrometres, divided by 1000).
+* size: ``size_mm`` (mm), ``size_um`` (micrometres) or ``size_m`` (metres).
 * value, exactly one of ``passing_pct`` (percent passing, 0-100), ``passing``
-  (fraction passing, 0-1), ``retained_pct`` (percent retained on each sieve) or
+  (fraction passing, 0-1), ``cumulative_retained_pct`` (percent retained on and above
+  each sieve, 100 - passing), ``retained_pct`` (percent retained on each sieve) or
   ``mass_g`` (grams retained on each sieve).  The last two need a pan row (size
   ``pan`` or ``0``) holding the material finer than the smallest sieve.
+* Comma-separated with decimal points. A file with ``;`` or tabs, a decimal comma, or
+  no header row is refused with a message saying so and what to write.
 * ``sample`` (optional): several curves per file.  Without it the file is one
   curve named after the file stem.
 * any other column is metadata and must be constant within a sample.  A
@@ -54,18 +57,20 @@ from typing import NamedTuple
 
 import numpy as np
 
-from bayesgran._csv import atomic_open, finite_vector, format_value, meta_value
+from bayesgran._csv import atomic_open, finite_vector, format_value, meta_value, parse_number
 from bayesgran._table import ProblemLog, Row, Schema, Table, cell_number
 from bayesgran.errors import DataError
 
 __all__ = ["SIEVING_LOSS_PCT", "SieveCurve", "SieveData", "read_sieve_csv", "sieve_curve",
            "write_sieve_csv"]
 
-_SIZE_SCALE = {"size_mm": 1.0, "size_um": 1e-3}  # to millimetres
+_SIZE_SCALE = {"size_mm": 1.0, "size_um": 1e-3, "size_m": 1e3}  # to millimetres
 _VALUE_COLUMNS = {  # name: (label in messages, unit suffix)
     "passing_pct": ("percent passing", " %"), "passing": ("fraction passing", ""),
+    "cumulative_retained_pct": ("cumulative percent retained", " %"),
     "retained_pct": ("percent retained", " %"), "mass_g": ("retained mass", " g")}
 _RETAINED = ("retained_pct", "mass_g")
+_CUMULATIVE = "cumulative_retained_pct"
 _RESERVED = frozenset({"sample", "size", *_SIZE_SCALE, *_VALUE_COLUMNS})
 _MAX_SIEVE_MM = 1000.0  # largest screen aperture accepted in a size_mm column
 _SCHEMA = Schema({key: key for key in ("sample", *_SIZE_SCALE, *_VALUE_COLUMNS)},
@@ -179,7 +184,7 @@ class _Context:
 
     @property
     def size_unit(self) -> str:
-        return "um" if self.size_column == "size_um" else "mm"
+        return self.size_column.removeprefix("size_")
 
     @property
     def value_label(self) -> str:
@@ -375,11 +380,11 @@ def _parse_header(table: Table) -> tuple[_Context, _Columns]:
     found = ", ".join(table.names)
     sizes = [key for key in keys if key in _SIZE_SCALE]
     if "size" in keys:
-        table.add("the size column must name its unit: call it size_mm (millimetres) or "
-                  "size_um (micrometres)", line, table.label("size"))
+        table.add("the size column must name its unit: call it size_mm (millimetres), "
+                  "size_um (micrometres) or size_m (metres)", line, table.label("size"))
     elif len(sizes) != 1:
-        table.add(f"expected exactly one size column, size_mm or size_um (columns found: "
-                  f"{found})", line)
+        table.add(f"expected exactly one size column, size_mm, size_um or size_m (columns "
+                  f"found: {found}){_layout_hint(table.names)}", line)
     values = [key for key in keys if key in _VALUE_COLUMNS]
     if len(values) != 1:
         table.add(f"expected exactly one value column, one of {', '.join(_VALUE_COLUMNS)} "
@@ -391,6 +396,18 @@ def _parse_header(table: Table) -> tuple[_Context, _Columns]:
     names = {key: table.label(key) for key in (sizes[0], values[0], "sample")
              if key in table.index}
     return _Context(table.log, sizes[0], values[0], names), columns
+
+
+def _layout_hint(names: list[str]) -> str:
+    """What a header that names no size column probably is, and what to write."""
+    if names and all(parse_number(n) is not None for n in names if n):
+        return ("; the first line holds numbers: the file has no header row; add one "
+                "(e.g. size_mm,passing_pct) or map the columns in [data.format.sieve]")
+    for sep, name in ((";", "semicolon"), ("\t", "tab")):
+        if any(sep in n for n in names):
+            return (f"; the header holds {name}s: the file is {name}-separated; bayesgran "
+                    "reads comma-separated files (save as CSV with commas, decimal points)")
+    return "; name the lab's columns in [data.format.sieve] columns"
 
 
 def _parse_row(ctx: _Context, columns: _Columns, row: Row, index: int,
@@ -415,11 +432,11 @@ def _checked_row(ctx: _Context, row: _Row) -> _Row:
     amounts), ``ok`` if it is readable and breaks none."""
     before = len(ctx.log.problems)
     if (row.size == 0 and ctx.value_column not in _RETAINED
-            and (row.value != 0 or row.line is None)):
+            and (not _empty_pan(ctx, row) or row.line is None)):
         ctx.add_row(f"pan row (size {row.size_text!r}) in a {ctx.value_column} layout with "
-                    f"{row.value_text}{ctx.value_unit} passing: passing at size 0 can only be "
-                    "0 (such a row is skipped); a pan row holding mass needs retained_pct or "
-                    "mass_g", row, ctx.size_column)
+                    f"{row.value_text}{ctx.value_unit}: nothing passes size 0 (a row saying "
+                    "so is skipped); a pan row holding mass needs retained_pct or mass_g",
+                    row, ctx.size_column)
     if row.size < 0:
         ctx.add_row(f"sieve size must be > 0 (got {row.size_text} {ctx.size_unit})",
                     row, ctx.size_column)
@@ -448,10 +465,10 @@ def _by_rule(ctx: _Context, table: Table, rows: list[_Row]) -> list[_Row]:
     and a hydrometer curve meet)."""
     kept: list[_Row] = []
     for row in rows:
-        if row.size == 0 and ctx.value_column not in _RETAINED and row.value == 0:
+        if _empty_pan(ctx, row):
             table.record(row.line, "pan_row", "dropped",
                          f"pan row ({row.size_text!r}, {row.value_text}{ctx.value_unit}) of "
-                         f"sample {row.sample!r}: passing 0 at size 0 carries no information")
+                         f"sample {row.sample!r}: nothing passes size 0, no information")
             continue
         same = next((k for k in kept if k.readable and row.readable and k.size == row.size
                      and k.value == row.value), None)
@@ -519,8 +536,18 @@ def _check_sieve_set(ctx: _Context, name: str, sieves: list[_Row], first: _Row) 
                     "size_mm")
 
 
+def _empty_pan(ctx: _Context, row: _Row) -> bool:
+    """A pan row of a passing (or cumulative-retained) layout stating that nothing passes
+    size 0: 0 % passing, or 100 % retained."""
+    full = 100.0 if ctx.value_column == _CUMULATIVE else 0.0
+    return row.size == 0 and ctx.value_column not in _RETAINED and row.value == full
+
+
 def _checked_passing(ctx: _Context, sieves: list[_Row]) -> np.ndarray:
-    """Passing fractions of a passing layout; range and monotonicity problems collected."""
+    """Passing fractions of a passing or cumulative-retained layout (passing = 100 % -
+    retained on and above the sieve); range and monotonicity problems collected."""
+    if ctx.value_column == _CUMULATIVE:
+        return 1.0 - _checked_cumulative(ctx, sieves)
     values = np.array([row.value for row in sieves])
     top = 100 if ctx.value_column == "passing_pct" else 1
     looks_percent = [row for row in sieves if row.value > 1]
@@ -540,6 +567,20 @@ def _checked_passing(ctx: _Context, sieves: list[_Row]) -> np.ndarray:
                 f"{row.value_text}{ctx.value_unit} < {previous.value_text}{ctx.value_unit} at "
                 f"{previous.size_text} {ctx.size_unit})", row, ctx.value_column)
     return values / top
+
+
+def _checked_cumulative(ctx: _Context, sieves: list[_Row]) -> np.ndarray:
+    """Cumulative retained fractions (0-1): in [0, 100] %, not increasing with size."""
+    for row in sieves:
+        if not 0 <= row.value <= 100:
+            ctx.add_row(f"{ctx.value_label} must be between 0 and 100 % (got {row.value_text} "
+                        "%)", row, ctx.value_column)
+    for previous, row in zip(sieves, sieves[1:]):
+        if row.value > previous.value:
+            ctx.add_row(f"{ctx.value_label} must not increase with size ({row.size_text} "
+                        f"{ctx.size_unit}: {row.value_text} % > {previous.value_text} % at "
+                        f"{previous.size_text} {ctx.size_unit})", row, ctx.value_column)
+    return np.array([row.value for row in sieves]) / 100.0
 
 
 def _passing_from_retained(ctx: _Context, name: str, pans: list[_Row], sieves: list[_Row],

@@ -135,7 +135,7 @@ def test_rule1_no_data_rows(tmp_path):
 
 
 def test_rule1_no_value_column_lists_accepted_names(tmp_path):
-    refuse(tmp_path, "# a\nsize_mm,percent\n0.3,1\n", "passing_pct, passing, retained_pct, mass_g",
+    refuse(tmp_path, "# a\nsize_mm,percent\n0.3,1\n", "passing_pct, passing, cumulative_retained_pct, retained_pct, mass_g",
            "size_mm, percent", line=2)
 
 
@@ -144,7 +144,7 @@ def test_rule1_two_value_columns(tmp_path):
 
 
 def test_rule1_no_size_column(tmp_path):
-    refuse(tmp_path, "diameter,passing_pct\n0.3,1\n", "size_mm or size_um", line=1)
+    refuse(tmp_path, "diameter,passing_pct\n0.3,1\n", "size_mm, size_um or size_m", line=1)
 
 
 def test_rule1_size_without_unit(tmp_path):
@@ -310,7 +310,7 @@ def test_rule10_pan_row_passing_0_is_skipped_and_listed(tmp_path, pan):
     np.testing.assert_array_equal(data[0].size_mm, [0.3, 0.6, 1.18])
     (record,) = data.cleaning
     assert (record.line, record.rule, record.action) == (5, "pan_row", "dropped")
-    assert "passing 0 at size 0" in record.detail
+    assert "nothing passes size 0" in record.detail
 
 
 def test_identical_duplicate_point_is_merged_and_listed(tmp_path):
@@ -413,3 +413,34 @@ def test_write_refuses_unreadable_output(tmp_path):
     with pytest.raises(DataError, match="must not decrease"):
         write_sieve_csv([SieveCurve("c", [0.3, 0.6, 1.18], [0.5, 0.3, 1.0])], tmp_path / "x.csv")
     assert list(tmp_path.iterdir()) == []
+
+
+# --- layouts labs deliver -------------------------------------------------------------------
+
+def test_cumulative_retained_and_metres_are_read(tmp_path):
+    """Percent retained on and above each sieve is 100 - passing; sizes in metres are
+    multiplied by 1000; the closing pan row (100 % retained) is skipped and listed."""
+    data = read_sieve_csv(write(tmp_path, "size_m,cumulative_retained_pct\n0,100\n"
+                                          "0.0003,90\n0.0006,70\n0.00118,0\n"))
+    curve = data[0]
+    np.testing.assert_allclose(curve.size_mm, [0.3, 0.6, 1.18])
+    np.testing.assert_allclose(curve.passing, [0.1, 0.3, 1.0])
+    assert [r.rule for r in data.cleaning] == ["pan_row"]
+    refuse(tmp_path, "size_mm,cumulative_retained_pct\n0.3,90\n0.6,95\n1.18,0\n",
+           "must not increase with size", line=3)
+
+
+@pytest.mark.parametrize("text, words", [
+    ("0.3,10\n0.6,30\n1.18,100\n", ("no header row", "size_mm,passing_pct")),
+    ("size_mm;passing_pct\n0.3;10\n0.6;30\n1.18;100\n", ("semicolon-separated",
+                                                         "save as CSV with commas")),
+    ("size_mm\tpassing_pct\n0.3\t10\n0.6\t30\n1.18\t100\n", ("tab-separated",)),
+    ("Sieve,Passing\n0.3,10\n0.6,30\n1.18,100\n", ("[data.format.sieve] columns",)),
+])
+def test_layouts_that_are_not_read_say_what_to_write(tmp_path, text, words):
+    refuse(tmp_path, text, "expected exactly one size column", *words, line=1)
+
+
+def test_decimal_comma_says_what_to_write(tmp_path):
+    refuse(tmp_path, 'size_mm,passing_pct\n"0,3",10\n0.6,30\n1.18,100\n',
+           "'0,3' is not a number (a decimal comma? write 0.3)", line=2)
