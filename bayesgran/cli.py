@@ -58,10 +58,34 @@ def _check_model(scene, curves):
             check_index_spec(curves, scene.indices)
         if scene.evolution is not None:
             build_series_model(curves, scene.evolution, scene.spec, str(scene.data_path))
-        else:
-            build_model(curves, scene.spec, str(scene.data_path))
+            return
+        for spec in _compared_specs(scene):
+            model, _ = build_model(curves, spec, str(scene.data_path))
+            _check_start(model, spec)
     except SceneError as exc:  # a scene key (priors.*, likelihood.kind): name the scene file
         raise SceneError(exc.rule, scene.path, exc.key) from None
+
+
+def _compared_specs(scene):
+    """The calibration spec of the scene's model and of each model it compares with."""
+    from dataclasses import replace
+
+    names = list(dict.fromkeys((scene.spec.model,) + tuple(scene.compare or ())))
+    return [scene.spec] + [replace(scene.spec, model=name, priors={
+        k: v for k, v in scene.spec.priors.items() if k == "concentration"})
+        for name in names[1:]]
+
+
+def _check_start(model, spec) -> None:
+    """The sampler's start (the priors' initial point) must have a finite log density."""
+    import numpy as np
+
+    bad = [name for name, value in model.point_logps().items() if not np.isfinite(value)]
+    if bad:
+        raise SceneError(f"model '{spec.model}': the sampler's start gives log density -inf "
+                         f"for {', '.join(bad)} on these data; give the parameters a prior "
+                         f"that starts where the data can be ([priors] of {spec.model})",
+                         None, "priors")
 
 
 def _warn_uninformed(scene, data) -> set[str]:

@@ -151,3 +151,30 @@ def test_high_pareto_k_is_a_note_not_a_failure():
     (line,) = verdict_lines(verdict)
     assert line.startswith("bayesgran: note: PSIS-LOO is unreliable (Pareto k > 0.7, max 1.20)")
     assert line.endswith("at 2 sieve(s) of 1 curve(s): b")
+
+
+def test_fredlund_below_its_minimum_size_is_a_scene_error_naming_the_key():
+    """A clay curve passing 1.6 % at 0.8 um: the Fredlund model with dm = 1 um passes
+    nothing there, at any parameter value (this crashed the sampler after validate)."""
+    from bayesgran.errors import SceneError
+    from bayesgran.inference.calibrate import build_model
+
+    clay = sieve_curve([0.0008, 0.002, 0.02, 0.075, 0.425, 2.0],
+                       [0.016, 0.08, 0.4, 0.7, 0.95, 1.0], "C1")
+    with pytest.raises(SceneError, match="passes 1.6 % at 0.0008 mm.*below 0.0008 mm") as info:
+        build_model([clay], CalibrationSpec(model="fredlund"))
+    assert info.value.key == "model.fredlund_dm_mm"
+    build_model([clay], CalibrationSpec(model="fredlund", fredlund_dm_mm=0.0005))
+
+
+def test_a_start_with_minus_inf_log_density_is_refused_before_sampling():
+    import pymc as pm
+
+    from bayesgran.cli import _check_start
+    from bayesgran.errors import SceneError
+
+    with pm.Model() as model:
+        x = pm.Normal("x", 0.0, 1.0)
+        pm.Potential("impossible", pm.math.switch(x > -1.0, -np.inf, 0.0))
+    with pytest.raises(SceneError, match="start gives log density -inf for impossible"):
+        _check_start(model, CalibrationSpec())

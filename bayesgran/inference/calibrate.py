@@ -287,6 +287,7 @@ def build_model(curves, spec: CalibrationSpec, source: str | None = None,
     if spec.likelihood == "normal" and not arr.present.all():
         raise SceneError("the normal likelihood needs every curve on the same sieve set; "
                          "use the dirichlet_multinomial likelihood", source, "likelihood.kind")
+    _check_fredlund_dm(psd, arr, source)
     priors = _priors(spec, _largest_top(arr), psd, source)
     xp = pytensor_namespace()
     coords = {"sample": list(arr.samples), "sieve": arr.sieve_mm, **(coords or {})}
@@ -336,6 +337,22 @@ def informative_log_likelihood(idata, arr: SieveArrays) -> None:
         attrs=ll.attrs)
     del idata.log_likelihood
     idata.add_groups(log_likelihood=ds)
+
+
+def _check_fredlund_dm(psd, arr: SieveArrays, source) -> None:
+    """The Fredlund model passes nothing at or below its minimum size dm: a curve with
+    mass passing a sieve there has zero likelihood at every parameter value."""
+    if getattr(psd, "name", None) != "fredlund":
+        return
+    low = arr.present & (arr.lower <= psd.dm) & (arr.passing > 0)
+    if low.any():
+        i, k = np.argwhere(low)[0]
+        finest = float(arr.lower[arr.present & (arr.passing > 0)].min())
+        raise SceneError(
+            f"sample '{arr.samples[i]}' passes {100 * arr.passing[i, k]:.3g} % at "
+            f"{arr.lower[i, k]:g} mm, at or below the Fredlund minimum size fredlund_dm_mm = "
+            f"{psd.dm:g} mm (where the model passes nothing); set [model] fredlund_dm_mm "
+            f"below {finest:g} mm", source, "model.fredlund_dm_mm")
 
 
 def _draws(posterior, names, n_sample):
