@@ -29,7 +29,11 @@ def test_demo_writes_a_posterior_arviz_opens(demo_run):
     assert post["d60"].attrs["units"] == "mm"
     assert idata.posterior_predictive["passing"].dims[-2:] == ("sample", "sieve")
     assert idata.posterior_predictive["passing_grid"].dims[-2:] == ("sample", "size")
-    assert idata.log_likelihood["retained"].dims[-2:] == ("sample", "sieve")
+    # one LOO term per observed sieve (every sieve of the demo curve below dmax)
+    ll = idata.log_likelihood["retained"]
+    assert ll.dims == ("chain", "draw", "point") and set(ll["point_sample"].values) == {
+        "VS=20MPa"}
+    assert ll.sizes["point"] == int(idata.constant_data["present"].sum())
     assert idata.constant_data["size_mm"].attrs["units"] == "mm"
     # the demo curve was generated with lambda_p = 0.471, kappa_p = 0.676 (table 3.1)
     lam = post["lambda_p"].quantile([0.05, 0.95]).values
