@@ -178,3 +178,17 @@ def test_a_start_with_minus_inf_log_density_is_refused_before_sampling():
         pm.Potential("impossible", pm.math.switch(x > -1.0, -np.inf, 0.0))
     with pytest.raises(SceneError, match="start gives log density -inf for impossible"):
         _check_start(model, CalibrationSpec())
+
+
+def test_informative_log_likelihood_keeps_the_other_terms_of_a_joint_model():
+    curve = sieve_curve([0.075, 0.15, 0.3, 2.36], [0.05, 0.2, 0.6, 1.0], "a")
+    arr = sieve_arrays([curve])
+    ll = xr.Dataset({"retained": (("chain", "draw", "sample", "sieve"), np.zeros((1, 3, 1, 3))),
+                     "q_obs": (("chain", "draw", "q_point"), np.ones((1, 3, 5)))},
+                    coords={"chain": [0], "draw": np.arange(3), "sample": ["a"],
+                            "sieve": arr.sieve_mm})
+    idata = az.InferenceData(log_likelihood=ll)
+    informative_log_likelihood(idata, arr)
+    out = idata.log_likelihood
+    assert set(out.data_vars) == {"retained", "q_obs"}
+    assert out["q_obs"].shape == (1, 3, 5) and out["retained"].dims == ("chain", "draw", "point")

@@ -319,22 +319,24 @@ def informative_log_likelihood(idata, arr: SieveArrays) -> None:
     split (0 units passed the sieve above) has the constant term 0 in every draw: it
     is no observation, and PSIS-LOO would give it Pareto k = inf. The terms kept are
     laid out on dim ``point`` with coords ``point_sample`` and ``point_sieve`` (mm), so
-    LOO is per observed sieve. Other variables (the normal likelihood's) are left as
-    they are.
+    LOO is per observed sieve. Other variables (the normal likelihood's, a joint
+    model's triaxial terms) are left as they are.
     """
     if "log_likelihood" not in idata.groups() or "retained" not in idata.log_likelihood:
         return
     ll = idata.log_likelihood
     rows, cols = np.nonzero(arr.present & (arr.units_above > 0))
     values = ll["retained"].transpose("chain", "draw", "sample", "sieve").values[..., rows, cols]
-    ds = xr.Dataset(
-        {"retained": (("chain", "draw", "point"), values,
-                      _attrs("log-likelihood of the mass retained on the sieve", "nat"))},
-        coords={"chain": ll["chain"], "draw": ll["draw"], "point": np.arange(rows.size),
+    kept = ll.drop_vars("retained")  # a joint model's triaxial terms stay as they are
+    kept = kept.drop_vars([c for c in ("sample", "sieve") if c in kept.coords
+                           and not any(c in v.dims for v in kept.data_vars.values())])
+    ds = kept.assign(retained=xr.DataArray(
+        values, dims=("chain", "draw", "point"),
+        coords={"point": np.arange(rows.size),
                 "point_sample": ("point", np.asarray(arr.samples, object)[rows]),
-                "point_sieve": ("point", arr.sieve_mm[cols], _attrs("sieve aperture size",
-                                                                    "mm"))},
-        attrs=ll.attrs)
+                "point_sieve": ("point", arr.sieve_mm[cols],
+                                _attrs("sieve aperture size", "mm"))},
+        attrs=_attrs("log-likelihood of the mass retained on the sieve", "nat")))
     del idata.log_likelihood
     idata.add_groups(log_likelihood=ds)
 
