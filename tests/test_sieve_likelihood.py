@@ -122,7 +122,7 @@ def test_dmax_must_cover_the_data():
     with pytest.raises(DataError, match="above dmax"):
         sieve_arrays([CURVE], dmax=1.0)
     no_top = sieve_curve(SIZES, [0.05, 0.12, 0.3, 0.55, 0.8, 0.97], sample="x")
-    with pytest.raises(DataError, match="no sieve with 100 % passing"):
+    with pytest.raises(DataError, match="never reaches 100 % passing.*dmax_mm column"):
         sieve_arrays([no_top])
     assert sieve_arrays([no_top], dmax=2.36).dmax[0] == 2.36
 
