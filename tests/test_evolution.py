@@ -145,6 +145,7 @@ def law_series(n_rep, seed):
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_exponential_law_recovery_over_replicate_series():
     """Each replicate series is a group with its own law parameters (per_group), so one
     model calibrates them all; the 90 % intervals must cover the published law."""
@@ -171,6 +172,7 @@ def test_exponential_law_recovery_over_replicate_series():
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_breakage_index_laws_t6_4_t6_6_recover_the_published_fit():
     """lambda_p linear in Br* (T6.4, table 6.5 0.6-1.18 mm: lambda_initial from RD,
     alpha_lambda = 6.88) and kappa_p = 3.96 Br*^-0.11 - 3.61 (T6.6), Br* given per curve.

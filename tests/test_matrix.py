@@ -387,6 +387,7 @@ def test_calibrates_the_thesis_replicates(mats, mixtures, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_recovery_covers_theta_at_close_to_nominal():
     """Three synthetic data sets of 10 replicate matrices each, from a known theta (the
     thesis' mean matrix) and c = 1500: the central 90 % intervals of the 3 x 14 free

@@ -101,6 +101,7 @@ def _start(out: Path, n: int, *extra) -> subprocess.Popen:
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_killed_study_resumes_without_touching_finished_replicates(tmp_path):
     out, n = tmp_path / "study", 4
     proc = _start(out, n)

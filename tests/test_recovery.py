@@ -24,6 +24,7 @@ def _truths(n, seed):
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_tong_90_percent_intervals_cover_the_truth():
     n = 40
     result, idata = recovery_study("tong", _truths(n, 11), SIZES, DMAX, sampler=FAST,
@@ -40,6 +41,7 @@ def test_tong_90_percent_intervals_cover_the_truth():
 
 
 @pytest.mark.slow
+@pytest.mark.long
 @pytest.mark.parametrize("generator, thetas", [
     ("tong", [{"lambda_p": 0.5, "kappa_p": 0.7}, {"lambda_p": 2.0, "kappa_p": 1.2}]),
     ("fredlund", [{"a": 0.3, "n": 3.0, "m": 0.7, "dr": 0.05},

@@ -79,6 +79,7 @@ def test_a_truth_that_does_not_simulate_raises(adapter):
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_one_triaxial_replicate_is_simulated_calibrated_and_written(tmp_path):
     """The whole replicate path on a one-test programme with two free parameters."""
     import xarray as xr

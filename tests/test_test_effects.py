@@ -149,6 +149,7 @@ def test_likelihood_terms_are_the_residual_density_of_the_scaled_curve_with_exac
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_a_held_out_test_integrates_its_effect_and_a_fitted_test_keeps_its_own():
     """Gauss-Hermite against adaptive quadrature of the marginal density over beta."""
     import jax

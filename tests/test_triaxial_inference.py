@@ -203,6 +203,7 @@ def test_short_nuts_run_counts_simulations_per_draw():
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_numpyro_samples_from_the_laplace_start(monkeypatch):
     """numpyro runs the same model, starts at the Laplace draws and covariance, counts."""
     import pymc.sampling.jax as pmjax
