@@ -307,10 +307,9 @@ class Table:
             label, value = cells[0], cells[1] if len(cells) > 1 else ""
             target = wanted.get(_norm(label))
             if target is None:  # kept as it is: a lab sheet's side notes are no error
-                filled = [c for c in cells[1:] if c]
-                self.info[label or f"line {line}"] = (meta_value(value) if len(filled) <= 1
-                                                      and not any(cells[2:])
-                                                      else ", ".join(filled))
+                self.info[label or f"line {line}"] = (
+                    ", ".join(c for c in cells[1:] if c) if any(cells[2:])
+                    else meta_value(value))
                 seen.add(_norm(label))
                 continue
             if len(cells) < 2 or any(cells[2:]):

@@ -68,12 +68,10 @@ def _check_model(scene, curves):
 
 def _compared_specs(scene):
     """The calibration spec of the scene's model and of each model it compares with."""
-    from dataclasses import replace
+    from .inference.compare import compared_spec
 
-    names = list(dict.fromkeys((scene.spec.model,) + tuple(scene.compare or ())))
-    return [scene.spec] + [replace(scene.spec, model=name, priors={
-        k: v for k, v in scene.spec.priors.items() if k == "concentration"})
-        for name in names[1:]]
+    names = dict.fromkeys((scene.spec.model,) + tuple(scene.compare or ()))
+    return [compared_spec(scene.spec, name) for name in names]
 
 
 def _check_start(model, spec) -> None:

@@ -231,7 +231,8 @@ class _Row:
         return not (math.isnan(self.size) or math.isnan(self.value))
 
 
-def read_sieve_csv(path: str | os.PathLike, sieving_loss_pct: float = 0.3,
+def read_sieve_csv(path: str | os.PathLike,
+                   sieving_loss_pct: float = SIEVING_LOSS_PCT["ASTM C136"],
                    **layout) -> SieveData:
     """Read and validate a CSV file of sieve analyses.
 

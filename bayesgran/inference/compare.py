@@ -35,7 +35,7 @@ from .._arviz import az
 from ..interrupt import interrupted
 from .calibrate import CalibrationSpec, SamplerSettings, calibrate
 
-__all__ = ["compare_models", "comparison_dataset", "with_evidence"]
+__all__ = ["compare_models", "compared_spec", "comparison_dataset", "with_evidence"]
 
 _LOO_COLUMNS = ("rank", "elpd_loo", "p_loo", "elpd_diff", "weight", "se", "dse", "warning")
 _EXTRA_COLUMNS = ("pareto_k_max", "coverage", "indices_agree", "log_evidence",
@@ -86,6 +86,15 @@ def _loo(fit):
     return az.loo(fit, pointwise=True, var_name="retained")
 
 
+def compared_spec(spec: CalibrationSpec, name: str) -> CalibrationSpec:
+    """The spec of model ``name`` in a comparison: the spec's priors are its own model's,
+    the other models keep only the noise prior."""
+    if name == spec.model:
+        return spec
+    return replace(spec, model=name,
+                   priors={k: v for k, v in spec.priors.items() if k == "concentration"})
+
+
 def compare_models(curves, models: Sequence[str], spec: CalibrationSpec = CalibrationSpec(),
                    sampler: SamplerSettings = SamplerSettings(), source: str | None = None):
     """Calibrate each PSD model on the same curves and rank them by PSIS-LOO.
@@ -107,10 +116,7 @@ def compare_models(curves, models: Sequence[str], spec: CalibrationSpec = Calibr
         raise ValueError(f"compare needs at least two different models, got {list(models)}")
     fits = {}
     for name in models:
-        # the spec's priors are its own model's; the others keep only the noise prior
-        own = spec.priors if name == spec.model else {
-            k: v for k, v in spec.priors.items() if k == "concentration"}
-        fits[name] = calibrate(curves, replace(spec, model=name, priors=own), sampler, source)
+        fits[name] = calibrate(curves, compared_spec(spec, name), sampler, source)
         if interrupted():
             return None, fits
     with warnings.catch_warnings():
