@@ -1,7 +1,8 @@
-"""CSV plumbing shared by the data readers (sieve analyses, crushing tests).
+"""CSV and workbook plumbing shared by the data readers.
 
-Reading keeps editor line numbers for every record so that each refusal can say
-where it is; writing goes through a temporary file renamed over the target.
+Reading keeps editor line numbers (a workbook's row numbers) for every record so that
+each refusal can say where it is; writing goes through a temporary file renamed over
+the target.
 """
 
 from __future__ import annotations
@@ -19,8 +20,12 @@ import numpy as np
 
 from .errors import DataError
 
-__all__ = ["read_lines", "comment_block", "records", "parse_number", "meta_value",
-           "format_value", "atomic_open", "finite_vector"]
+__all__ = ["WORKBOOK_SUFFIXES", "read_lines", "comment_block", "records", "is_workbook",
+           "workbook_records", "parse_number", "meta_value", "format_value", "atomic_open",
+           "finite_vector"]
+
+WORKBOOK_SUFFIXES = (".xlsx", ".xlsm")
+"""File endings read as Excel workbooks (openpyxl), one sheet per file."""
 
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 
@@ -70,6 +75,78 @@ def records(path: str, lines: list[str], offset: int) -> Iterator[tuple[int, lis
             first = reader.line_num + 1
     except csv.Error as exc:
         raise DataError(f"malformed CSV ({exc})", path=path, line=offset + first) from None
+
+
+def is_workbook(path: str) -> bool:
+    """Whether ``path`` is read as a workbook (:data:`WORKBOOK_SUFFIXES`)."""
+    return os.fspath(path).lower().endswith(WORKBOOK_SUFFIXES)
+
+
+def _cell_text(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return repr(value)
+    return str(value).strip()
+
+
+def _sheet_rows(path: str, sheet: str | int | None) -> list[list[str]]:
+    """The rows (cells as text) of the worksheet ``sheet`` (name, or 1-based position) of
+    the workbook at ``path``; the only one when ``sheet`` is None."""
+    try:
+        import openpyxl
+    except ImportError:  # pragma: no cover - a dependency of the package
+        raise DataError("reading a workbook needs openpyxl (pip install openpyxl)",
+                        path=path) from None
+    if not os.path.exists(path):
+        raise DataError("file not found", path=path)
+    try:
+        book = openpyxl.load_workbook(path, read_only=True, data_only=True)
+    except Exception as exc:  # zipfile.BadZipFile, KeyError, InvalidFileException, ...
+        raise DataError(f"not a readable .xlsx workbook ({type(exc).__name__}: {exc}); an "
+                        "old binary .xls must be saved as .xlsx or CSV first",
+                        path=path) from None
+    try:
+        names = book.sheetnames
+        shown = ", ".join(repr(n) for n in names)
+        if sheet is None and len(names) > 1:
+            raise DataError(f"the workbook has {len(names)} sheets ({shown}): name one with "
+                            "sheet = \"...\" (or its position, 1 = first) in the scene's "
+                            "[data.format.<block>] table", path=path)
+        if isinstance(sheet, int) and not 1 <= sheet <= len(names):
+            raise DataError(f"sheet {sheet} does not exist: the workbook has {len(names)} "
+                            f"sheets ({shown})", path=path)
+        if isinstance(sheet, str) and sheet not in names:
+            raise DataError(f"no sheet {sheet!r}; the workbook has {shown}", path=path)
+        name = (names[0] if sheet is None else names[sheet - 1] if isinstance(sheet, int)
+                else sheet)
+        return [[_cell_text(v) for v in row] for row in book[name].iter_rows(values_only=True)]
+    finally:
+        book.close()   # a read-only workbook keeps its file open until closed
+
+
+def workbook_records(path: str, sheet: str | int | None = None
+                     ) -> tuple[tuple[str, ...], list[tuple[int, list[str]]]]:
+    """The comment block and the non-blank records of one sheet, as :func:`comment_block`
+    and :func:`records` give them for a CSV file: (row number, cells as text). Rows are
+    cut to the sheet's last column holding a value (a CSV export's width); numbers are
+    written exactly (floats by repr), formulas by their stored values."""
+    rows = _sheet_rows(os.fspath(path), sheet)
+    width = max((max((i + 1 for i, c in enumerate(r) if c), default=0) for r in rows),
+                default=0)
+    if width == 0:
+        raise DataError("sheet is empty", path=path)
+    lines = [(n, (r + [""] * width)[:width]) for n, r in enumerate(rows, start=1)]
+    comments, found = [], []
+    for n, cells in lines:
+        if not any(cells):
+            continue
+        if not found and cells[0].startswith("#"):
+            body = ",".join(c for c in cells if c)[1:]
+            comments.append(body[1:] if body.startswith(" ") else body)
+        else:
+            found.append((n, cells))
+    return tuple(comments), found
 
 
 def parse_number(text: str) -> float | None:

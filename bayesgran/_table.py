@@ -29,6 +29,9 @@ reader keywords, which mirror a scene's TOML table (one per data block)::
 * ``constants``: canonical per-test field -> value the file does not carry
   (``drainage = "drained"``, ``test = "CID_REC_1"``).
 * ``cleaning``: the fields of :class:`CleaningPolicy`, every rule off by default.
+* ``sheet``: for a workbook (``.xlsx``, ``.xlsm``; read with openpyxl, stored values of
+  formulas), the sheet's name or 1-based position; a single-sheet workbook needs none.
+  Line numbers are then the sheet's row numbers.
 
 Every problem of a file is collected and raised as one :class:`DataProblems` (a
 :class:`bayesgran.errors.DataError`) listing them by line and column, in the file's own
@@ -45,12 +48,13 @@ from typing import NamedTuple, NoReturn
 
 import numpy as np
 
-from ._csv import comment_block, meta_value, parse_number, read_lines, records
-from .errors import MAX_LISTED, DataProblems, Problem, SceneError
+from ._csv import (WORKBOOK_SUFFIXES, comment_block, is_workbook, meta_value, parse_number,
+                   read_lines, records, workbook_records)
+from .errors import MAX_LISTED, DataError, DataProblems, Problem, SceneError
 
 __all__ = ["CleaningPolicy", "CleaningRecord", "DataProblems", "MAX_LISTED", "Problem",
            "ProblemLog", "Row", "Schema", "Table", "cell_number", "cleaning_policy",
-           "format_options", "freeze", "line_span", "parse_number", "unit_of"]
+           "freeze", "line_span", "parse_number", "unit_of"]
 
 IGNORE = "ignore"
 
@@ -235,7 +239,8 @@ class Table:
                  columns: Mapping[str, str] | None = None,
                  metadata: Mapping[str, str] | None = None,
                  constants: Mapping[str, str | float] | None = None,
-                 cleaning: CleaningPolicy | Mapping | None = None):
+                 cleaning: CleaningPolicy | Mapping | None = None,
+                 sheet: str | int | None = None):
         self.path, self.schema = os.fspath(path), schema
         self.policy = (cleaning if isinstance(cleaning, CleaningPolicy)
                        else cleaning_policy(cleaning or {}))
@@ -244,9 +249,20 @@ class Table:
         self.cleaning: list[CleaningRecord] = []
         self.info: dict = {}  # unmapped metadata lines, by the lab's label
         self.fixed: dict[str, _Fixed] = {}
-        lines = read_lines(self.path)
-        self.header, start = comment_block(lines)
-        found = list(records(self.path, lines[start:], start))
+        # the name of a file's only test or curve: the sheet it was read from, if named,
+        # else the file's stem
+        self.default_name = (str(sheet) if isinstance(sheet, str)
+                             else os.path.splitext(os.path.basename(self.path))[0])
+        if is_workbook(self.path):
+            self.header, found = workbook_records(self.path, sheet)
+        else:
+            if sheet is not None:
+                raise DataError(f"sheet = {sheet!r} is for workbooks "
+                                f"({', '.join(WORKBOOK_SUFFIXES)}); this is a text file",
+                                path=self.path)
+            lines = read_lines(self.path)
+            self.header, start = comment_block(lines)
+            found = list(records(self.path, lines[start:], start))
         head = self._metadata_lines(found, header_line, metadata or {})
         if head is None:
             self.check()
@@ -458,10 +474,11 @@ class Table:
         return cell_number(self.log, row.cells[key], label, self.line_of(key, row.line),
                            self.label(key), hint)
 
-    def groups(self, stem: str) -> list[tuple[str, list[Row]]]:
-        """Rows by test, in file order (one test named `stem` without a test column)."""
+    def groups(self) -> list[tuple[str, list[Row]]]:
+        """Rows by test, in file order (one test named :attr:`default_name` without a
+        test column)."""
         if not self.has("test"):
-            return [(stem, self.rows)]
+            return [(self.default_name, self.rows)]
         groups: dict[str, list[Row]] = {}
         previous = None
         for row in self.rows:
@@ -579,42 +596,3 @@ def cleaning_policy(mapping: Mapping, source: str | None = None) -> CleaningPoli
                              f"(got {value!r})", source, key)
     return CleaningPolicy(**{k: float(v) if _POLICY_TYPES[k] == "float" else v
                              for k, v in mapping.items()})
-
-
-_FORMAT_KEYS = ("header_line", "columns", "metadata", "constants", "cleaning")
-
-
-def format_options(table: Mapping, source: str | None = None,
-                   key: str = "data.format") -> dict:
-    """Reader keyword arguments from a TOML ``[data.format]`` table (module docstring).
-
-    Raises
-    ------
-    SceneError
-        Naming the dotted key, for an unknown key or a value of the wrong type.
-    """
-    options = {}
-    for name, value in table.items():
-        where = f"{key}.{name}"
-        if name not in _FORMAT_KEYS:
-            raise SceneError(f"unknown key {name!r}; choices: {', '.join(_FORMAT_KEYS)}",
-                             source, where)
-        if name == "header_line" and (isinstance(value, bool) or not isinstance(value, int)
-                                      or value < 1):
-            raise SceneError(f"must be a line number >= 1 (got {value!r})", source, where)
-        if name in ("columns", "metadata", "constants"):
-            strings = name != "constants"
-            if not isinstance(value, Mapping) or not all(
-                    isinstance(v, str) or (not strings and isinstance(v, (int, float))
-                                           and not isinstance(v, bool))
-                    for v in value.values()):
-                kind = "strings" if strings else "strings or numbers"
-                raise SceneError(f"must be a table of {kind}", source, where)
-        if name == "cleaning":
-            try:
-                value = cleaning_policy(value, source)
-            except SceneError as exc:
-                raise SceneError(exc.rule, source,
-                                 where + (f".{exc.key}" if exc.key else "")) from None
-        options[name] = value
-    return options

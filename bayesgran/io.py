@@ -239,15 +239,15 @@ def read_sieve_csv(path: str | os.PathLike,
     Parameters
     ----------
     path : str or os.PathLike
-        CSV file in the layout described in the module docstring.
+        CSV file (or ``.xlsx`` workbook) in the layout described in the module docstring.
     sieving_loss_pct : float
         Largest sieving loss accepted with ``total_mass_g``, percent of the mass sieved:
         0.3 (ASTM C136, the default) or 1.0 (EN 933-1), :data:`SIEVING_LOSS_PCT`.
     **layout
         The lab's layout, as a scene's ``[data.format.sieve]`` gives it:
         ``header_line``, ``columns`` (lab name -> canonical name or "ignore"),
-        ``metadata``, ``constants`` (e.g. ``sample = "Dobrany"`` for a one-curve file)
-        (:mod:`bayesgran._table`).
+        ``metadata``, ``constants`` (e.g. ``sample = "Dobrany"`` for a one-curve file),
+        ``sheet`` (a workbook's sheet, for ``.xlsx`` files) (:mod:`bayesgran._table`).
 
     Returns
     -------
@@ -277,7 +277,7 @@ def read_sieve_csv(path: str | os.PathLike,
     groups: dict[str, list[_Row]] = {}
     unnamed = False  # a row without a sample name may belong to any curve
     for index, row in enumerate(table.rows):
-        parsed = _parse_row(ctx, columns, row, index, Path(table.path).stem)
+        parsed = _parse_row(ctx, columns, row, index, table.default_name)
         if parsed is None:
             unnamed = True
         else:

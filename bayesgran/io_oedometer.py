@@ -64,7 +64,7 @@ class OedometerTest:
     Parameters
     ----------
     name : str
-        The ``test`` label, or the file stem.
+        The ``test`` label, or the sheet name or file stem (as for triaxial tests).
     sigma_v_kPa : numpy.ndarray
         Vertical effective stress of the loading branch, kPa, strictly increasing.
     axial_strain : numpy.ndarray
@@ -116,15 +116,17 @@ def read_oedometer_csv(path: str | os.PathLike, columns: Mapping[str, str] | Non
                        metadata: Mapping[str, str] | None = None,
                        constants: Mapping[str, str | float] | None = None,
                        cleaning: CleaningPolicy | Mapping | None = None,
-                       header_line: int | None = None) -> list[OedometerTest]:
+                       header_line: int | None = None,
+                       sheet: str | int | None = None) -> list[OedometerTest]:
     """Read and validate a CSV file of oedometer tests (layout: module docstring).
 
     Parameters
     ----------
     path : str or os.PathLike
         The file.
-    columns, metadata, constants, cleaning, header_line : optional
-        The lab's layout and the opt-in cleaning (:mod:`bayesgran._table`).
+    columns, metadata, constants, cleaning, header_line, sheet : optional
+        The lab's layout and the opt-in cleaning (:mod:`bayesgran._table`; ``sheet``
+        for a workbook).
 
     Returns
     -------
@@ -137,15 +139,14 @@ def read_oedometer_csv(path: str | os.PathLike, columns: Mapping[str, str] | Non
         Listing every problem of the file (line, column, rule, in the file's units).
     """
     t = Table(path, _SCHEMA, columns=columns, metadata=metadata, constants=constants,
-              cleaning=cleaning, header_line=header_line)
+              cleaning=cleaning, header_line=header_line, sheet=sheet)
     strain = t.require("axial_strain", "axial_strain_pct")
     t.require("sigma_v_kpa")
     if not t.has("e0"):
         t.add("missing e0 (void ratio at zero axial strain, height h0): give an e0 column, "
               "a metadata line mapped to e0, or constants e0", t.header_line, "e0")
     t.check()
-    stem = os.path.splitext(os.path.basename(t.path))[0]
-    groups = t.groups(stem)
+    groups = t.groups()
     t.check()
     tests = [_oedometer_test(t, name, rows, strain) for name, rows in groups]
     t.check()

@@ -120,7 +120,8 @@ class TriaxialTest:
     Parameters
     ----------
     name : str
-        The ``test`` label, or the file stem if the file has no ``test`` column.
+        The ``test`` label, or (no ``test`` column) the sheet name of a workbook read by
+        sheet name, else the file stem.
     drained : bool
         True for a drained test (``eps_v`` recorded), False for undrained (``u_kPa``).
     p0_kPa : float
@@ -176,7 +177,7 @@ class IsotropicTest:
     p_kPa : numpy.ndarray
         Mean effective stress, kPa (> 0).
     name : str
-        The ``test`` label, or the file stem.
+        The ``test`` label, or the sheet name or file stem (as for triaxial tests).
     metadata : dict
         ``e_init`` (void ratio before compression, at p = 0) if given, the file's
         unmapped metadata lines, and ``header``: the ``#`` comment lines of the file.
@@ -206,15 +207,17 @@ def read_triaxial_csv(path: str | os.PathLike, columns: Mapping[str, str] | None
                       metadata: Mapping[str, str] | None = None,
                       constants: Mapping[str, str | float] | None = None,
                       cleaning: CleaningPolicy | Mapping | None = None,
-                      header_line: int | None = None) -> list[TriaxialTest]:
+                      header_line: int | None = None,
+                      sheet: str | int | None = None) -> list[TriaxialTest]:
     """Read and validate a CSV file of triaxial tests (layout: module docstring).
 
     Parameters
     ----------
     path : str or os.PathLike
         The file.
-    columns, metadata, constants, cleaning, header_line : optional
-        The lab's layout and the opt-in cleaning (:mod:`bayesgran._table`); by default
+    columns, metadata, constants, cleaning, header_line, sheet : optional
+        The lab's layout and the opt-in cleaning (:mod:`bayesgran._table`; ``sheet``
+        for a workbook); by default
         the canonical layout, nothing cleaned.
 
     Returns
@@ -228,15 +231,14 @@ def read_triaxial_csv(path: str | os.PathLike, columns: Mapping[str, str] | None
         Listing every problem of the file (line, column, rule, in the file's units).
     """
     t = Table(path, _TRIAXIAL, columns=columns, metadata=metadata, constants=constants,
-              cleaning=cleaning, header_line=header_line)
+              cleaning=cleaning, header_line=header_line, sheet=sheet)
     if t.policy.split_unloading:
         t.add("cleaning split_unloading applies to oedometer files only")
     strain = t.require("axial_strain", "axial_strain_pct")
     for key in ("q_kpa", "p0_kpa", "drainage"):
         t.require(key)
     t.check()
-    stem = os.path.splitext(os.path.basename(t.path))[0]
-    groups = t.groups(stem)
+    groups = t.groups()
     t.check()  # a test split over the file: its points would not be one test
     tests = [_triaxial_test(t, name, rows, strain) for name, rows in groups]
     t.check()
@@ -295,7 +297,8 @@ def read_isotropic_csv(path: str | os.PathLike, columns: Mapping[str, str] | Non
                        metadata: Mapping[str, str] | None = None,
                        constants: Mapping[str, str | float] | None = None,
                        cleaning: CleaningPolicy | Mapping | None = None,
-                       header_line: int | None = None) -> list[IsotropicTest]:
+                       header_line: int | None = None,
+                       sheet: str | int | None = None) -> list[IsotropicTest]:
     """Read and validate a CSV file of isotropic compression tests (``e``, ``p_kPa``,
     optional ``e_init`` and ``test``; keywords as :func:`read_triaxial_csv`).
 
@@ -310,14 +313,13 @@ def read_isotropic_csv(path: str | os.PathLike, columns: Mapping[str, str] | Non
         Listing every problem of the file (line, column, rule).
     """
     t = Table(path, _ISOTROPIC, columns=columns, metadata=metadata, constants=constants,
-              cleaning=cleaning, header_line=header_line)
+              cleaning=cleaning, header_line=header_line, sheet=sheet)
     if t.policy != CleaningPolicy(skip_blank_rows=t.policy.skip_blank_rows):
         t.add("of the cleaning rules only skip_blank_rows applies to isotropic files")
     t.require("e")
     t.require("p_kpa")
     t.check()
-    stem = os.path.splitext(os.path.basename(t.path))[0]
-    groups = t.groups(stem)
+    groups = t.groups()
     t.check()
     tests = []
     for name, rows in groups:

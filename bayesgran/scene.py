@@ -792,8 +792,7 @@ _FORMAT_BLOCKS = ("triaxial", "isotropic", "oedometer", "sieve")
 """The data blocks whose lab layout ``[data.format.<block>]`` describes (``sieve``: the
 sieve curves of a PSD or markov scene, and a joint scene's ``psd`` file)."""
 _FORMAT_KEYS = {"header_line": int, "columns": dict, "metadata": dict, "constants": dict,
-                "sieving_loss_pct": float,
-                "cleaning": dict}
+                "sieving_loss_pct": float, "cleaning": dict, "sheet": (str, int)}
 
 
 def _data_formats(data: dict, path: Path) -> dict | None:
@@ -803,7 +802,8 @@ def _data_formats(data: dict, path: Path) -> dict | None:
     ``label,value`` lines above it are metadata), ``columns`` (lab column -> canonical
     name, or "ignore"), ``metadata`` (label of a metadata line -> canonical field),
     ``constants`` (canonical field -> value the files do not carry, e.g. drainage) and
-    ``cleaning`` (the opt-in rules of :class:`bayesgran._table.CleaningPolicy`).
+    ``cleaning`` (the opt-in rules of :class:`bayesgran._table.CleaningPolicy`) and, for
+    workbooks, ``sheet`` (name or 1-based position).
     Returns block -> reader keyword arguments (``cleaning`` as a policy object).
     """
     formats = data.get("format")
@@ -838,7 +838,10 @@ def _data_formats(data: dict, path: Path) -> dict | None:
                 if bad:
                     raise SceneError("maps a lab name to a canonical name (both strings)",
                                      path, f"{key}.{name}.{bad[0]}")
-            if name == "header_line":
+            if name == "sheet" and isinstance(value, bool):
+                raise SceneError(f"must be a sheet name or a position >= 1, got {value!r}",
+                                 path, f"{key}.{name}")
+            if name == "header_line" or (name == "sheet" and not isinstance(value, str)):
                 _positive(value, path, f"{key}.{name}")
             kwargs[name] = value
         if "cleaning" in kwargs:

@@ -12,8 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bayesgran._table import (MAX_LISTED, CleaningPolicy, DataProblems, cleaning_policy,
-                              format_options)
+from bayesgran._table import MAX_LISTED, CleaningPolicy, DataProblems, cleaning_policy
 from bayesgran.errors import DataError, SceneError
 from bayesgran.io_oedometer import read_oedometer_csv
 from bayesgran.io_triaxial import read_isotropic_csv, read_triaxial_csv
@@ -342,13 +341,3 @@ def test_cleaning_policy_table():
             cleaning_policy(bad)
 
 
-def test_format_options_table():
-    options = format_options({"header_line": 2, "columns": {"a": "q_kPa"},
-                              "constants": {"p0_kPa": 50}, "cleaning": {"merge_repeated": True}})
-    assert options["cleaning"] == CleaningPolicy(merge_repeated=True)
-    with pytest.raises(SceneError) as info:
-        format_options({"cleaning": {"skip_blanks": True}}, "s.toml")
-    assert info.value.key == "data.format.cleaning.skip_blanks"
-    for bad in ({"header_line": 0}, {"columns": {"a": 1}}, {"units": {}}):
-        with pytest.raises(SceneError):
-            format_options(bad)
