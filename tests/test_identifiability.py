@@ -180,8 +180,11 @@ def test_report_shape_warnings_and_remedies():
 
 def test_remedies():
     assert remedy(["H0", "G0"]).startswith("fix G0 (e.g. from a bender-element")
-    assert remedy(["N", "lam"]) == remedy(["lam", "M"])
-    assert remedy(["N", "lam"]).startswith("add an isotropic or oedometer test")
+    assert remedy(["lam", "e_lcl_ref"]) == remedy(["lam", "M"]) == remedy(["N", "M"])
+    assert remedy(["lam", "e_lcl_ref"]).startswith("add an isotropic or oedometer test")
+    # N and lam correlated in the sampled space: N was sampled as it is (a prior of
+    # another family), which the reparameterisation through e_lcl_ref removes
+    assert remedy(["N", "lam"]).startswith("give N a LogNormal prior")
     assert "sigma^2/ell" in remedy(["sigma_q", "ell_q"])
     assert "joint_triaxial_psd" in remedy(["a", "e_cs_ref"])
     assert "product or ratio" in remedy(["M", "n"])
@@ -205,3 +208,22 @@ def test_b_reference():
     assert b_reference({}, {"b": {"dist": "Uniform", "lower": 1.0, "upper": 9.0}}) == \
         pytest.approx(2000.0, rel=1e-12)
     assert "iid" in remedy(["ell_q"])
+
+
+def test_a_parameter_sampled_through_another_is_correlated_as_that_one():
+    """N sampled as e_lcl_ref (``sampled_as``): the (ln N, ln lam) ridge is a property of
+    the parameterisation, and the report judges the sampled pair; the contraction stays
+    on N against N's prior."""
+    rng = np.random.default_rng(5)
+    lam = rng.lognormal(math.log(0.2), 0.05, CHAINS * DRAWS)
+    e_ref = rng.lognormal(math.log(0.4), 0.01, lam.size)      # independent of lam
+    n = e_ref * np.exp(lam * math.log(1000.0))                  # N at 1 kPa, p_ref 1000 kPa
+    prior = {"lam": rng.lognormal(math.log(0.2), 1.0, 4000),
+             "N": rng.lognormal(0.69, 0.5, 4000), "e_lcl_ref": rng.lognormal(0.0, 1.0, 4000)}
+    idata = _idata({"lam": lam, "N": n, "e_lcl_ref": e_ref}, prior)
+    assert correlated_pairs(idata, ["lam", "N"])[0][2] > 0.95          # the ridge
+    assert identifiability_report(idata, ["lam", "N"])["correlated_pairs"] != []
+    idata.posterior.attrs["sampled_as"] = json.dumps({"N": "e_lcl_ref"})
+    report = identifiability_report(idata, ["lam", "N"])
+    assert report["correlated_pairs"] == [] and report["warnings"] == []
+    assert posterior_contraction(idata, ["N"])["N"] > 0.9

@@ -333,8 +333,52 @@ def test_start_values_do_not_touch_the_model():
     assert all(v is None for v in model.rvs_to_initial_values.values())
     fit = tx.isotropic_fit(prog, spec)
     assert set(fit) == {"N", "lam"}
+    start = tx.triaxial_start(prog, spec)      # N sampled through e_lcl_ref
+    p_ref = tx.lcl_reference(prog, spec)
+    assert set(start) == {"e_lcl_ref", "lam"} and start["lam"] == fit["lam"]
+    assert start["e_lcl_ref"] == pytest.approx(fit["N"] * p_ref ** -fit["lam"], rel=1e-12)
     from pymc.model.fgraph import fgraph_from_model
     fgraph_from_model(model)                     # what compute_log_likelihood needs
+
+
+def test_n_sampled_through_the_lcl_void_ratio_keeps_the_prior(monkeypatch):
+    """N = e_lcl_ref (p_ref/pr)^lam with e_lcl_ref | lam ~ LogNormal(mu - lam L, sigma):
+    the prior density in the sampled space equals that of N ~ LogNormal(mu, sigma)
+    sampled directly (Jacobian 1 from (ln N, ln lam) to (ln e_lcl_ref, ln lam)), and
+    prior draws of ln N are Normal(mu, sigma) whatever lam is."""
+    import pymc as pm
+
+    prog = _icl_programme(CHANGHE_ROCKFILL.N, CHANGHE_ROCKFILL.lam, 0.35,
+                          np.geomspace(50, 20000, 15),
+                          tests=_small_programme_tests(("D1200",)))
+    spec = replace(_spec(free=("lam", "N", "G0")),
+                   priors={"N": {"dist": "LogNormal", "mu": 0.69, "sigma": 0.5}})
+    p_ref = tx.lcl_reference(prog, spec)
+    p_all = np.concatenate([[1200.0], np.geomspace(50, 20000, 15)])
+    assert p_ref == pytest.approx(np.exp(np.mean(np.log(p_all))), rel=0.05)   # 2 digits
+    new = tx.build_triaxial_model(prog, spec)
+    assert "e_lcl_ref" in new.named_vars and new["N"] in new.deterministics
+    monkeypatch.setattr(tx, "lcl_reference", lambda prog, spec: None)
+    old = tx.build_triaxial_model(prog, spec)
+    assert "e_lcl_ref" not in old.named_vars and new["N"] not in old.free_RVs
+    prior_new = new.compile_logp(vars=new.free_RVs)
+    prior_old = old.compile_logp(vars=old.free_RVs)
+    n_of = new.compile_fn(new.replace_rvs_by_values([new["N"]])[0], inputs=new.value_vars,
+                          on_unused_input="ignore")
+    shift = np.log(p_ref)
+    for g0, lam, n in ((400.0, 0.2, 2.05), (150.0, 0.05, 0.8), (900.0, 1.3, 40.0)):
+        noise = {k: v for k, v in old.initial_point().items() if k.startswith("sigma_")}
+        point_old = {"G0_log__": np.log(g0), "lam_log__": np.log(lam), "N_log__": np.log(n),
+                     **noise}
+        point_new = {"G0_log__": np.log(g0), "lam_log__": np.log(lam),
+                     "e_lcl_ref_log__": np.log(n) - lam * shift, **noise}
+        assert prior_new(point_new) == pytest.approx(prior_old(point_old), abs=1e-10)
+        assert n_of(point_new) == pytest.approx(n, rel=1e-12)
+    lam_draws, n_draws = pm.draw([new["lam"], new["N"]], draws=20000, random_seed=3)
+    ln_n = np.log(n_draws)
+    assert np.mean(ln_n) == pytest.approx(0.69, abs=0.02)
+    assert np.std(ln_n) == pytest.approx(0.5, abs=0.02)
+    assert abs(np.corrcoef(ln_n, np.log(lam_draws))[0, 1]) < 0.03
 
 
 # --- issue 13: e_shear, oedometer, noise scale, AR(1) residuals, held-out densities ----

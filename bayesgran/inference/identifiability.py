@@ -28,6 +28,7 @@ stderr. NumPy only (no JAX, no PyMC): ``bayesgran validate`` runs it.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import NamedTuple
@@ -64,30 +65,36 @@ class Finding(NamedTuple):
     remedy: str
 
 
+_COMPRESSION = ("add an isotropic or oedometer test, or, where there is one, one over a "
+                "wider stress range (a compression curve over 1-2 log cycles fixes the "
+                "line's position well and its slope less well)")
 _REMEDIES = {
     frozenset({"G0", "H0"}): "fix G0 (e.g. from a bender-element or small-strain test) or "
                              "reparameterise as G0*H0",
     frozenset({"G0", "mu"}): "fix mu (Poisson ratio, e.g. from lateral strain or the "
                              "literature) or G0 from a small-strain test",
-    frozenset({"lam", "N"}): "add an isotropic or oedometer test, or, where there is one, "
-                             "one over a wider stress range (a single compression curve "
-                             "over 1-2 log cycles fixes the line's local slope and position, "
-                             "so N and lam together)",
+    frozenset({"lam", "N"}): "give N a LogNormal prior: N is then sampled through the LCL "
+                             "void ratio at the data's pressures (e_lcl_ref), which removes "
+                             "the trade-off of the intercept at 1 kPa with the slope",
+    frozenset({"lam", "e_lcl_ref"}): _COMPRESSION,
     frozenset({"a", "b"}): "fix a and b or add the PSD after the tests (joint_triaxial_psd)",
 }
 _ONE = {"G0": "fix G0 (e.g. from a bender-element or small-strain test)",
         "H0": _REMEDIES[frozenset({"G0", "H0"})],
         "mu": _REMEDIES[frozenset({"G0", "mu"})]}
-_INHERITED = (frozenset({"lam", "N"}), frozenset({"a", "b"}))
+_INHERITED = {frozenset({"lam", "N", "e_lcl_ref"}): _COMPRESSION,
+              frozenset({"a", "b"}): _REMEDIES[frozenset({"a", "b"})]}
 
 
 def remedy(params: Iterable[str]) -> str:
     """The remedy text of a finding on ``params`` (one parameter or a pair).
 
     A pair or a parameter with a known cause gets its own remedy (G0 and H0: fix G0
-    or reparameterise as G0*H0; lam and N: add an isotropic or oedometer test; a and
-    b: fix them or add the PSD after the tests), a finding with a compression or
-    breakage parameter that of lam and N or of a and b, anything else the generic one.
+    or reparameterise as G0*H0; lam and N: a LogNormal prior on N, which samples it
+    through e_lcl_ref; lam and e_lcl_ref: a compression test over a wider range; a and
+    b: fix them or add the PSD after the tests), any other finding with a compression
+    or breakage parameter that of the compression data or of a and b, anything else
+    the generic one.
     """
     params = frozenset(params)
     if params in _REMEDIES:
@@ -97,9 +104,9 @@ def remedy(params: Iterable[str]) -> str:
         return ("none needed for the model parameters: on a curve a few correlation "
                 "lengths long the data fix sigma^2/ell of an Ornstein-Uhlenbeck residual "
                 "(Ying 1991), not each, so the two trade off; more tests narrow both")
-    for group in _INHERITED:
+    for group, text in _INHERITED.items():
         if params & group:
-            return _REMEDIES[group]
+            return text
     if len(params) > 1:
         return ("fix one of them at an independent measurement, or reparameterise by "
                 "their product or ratio")
@@ -303,7 +310,7 @@ def uninformed_parameters(free: Iterable[str], *, has_compression_data: bool,
             f"{' and '.join(compression)} free without an isotropic or oedometer test: the "
             "shear tests see them only through the void ratio at the start of shear and "
             "the RCL over their p0 range; with e given at the start of shear N and lam "
-            "trade off"), remedy(compression)))
+            "trade off"), _COMPRESSION))
     breakage = [n for n in ("a", "b") if n in free]
     if breakage:
         b = _default_b() if b_kPa is None else float(b_kPa)
@@ -339,6 +346,9 @@ def identifiability_report(idata, names: Sequence[str], *,
         The result, with ``posterior`` and ``prior``.
     names : sequence of str
         The calibrated quantities (free parameters, noise sds, correlation lengths).
+        A parameter sampled through another quantity (``posterior.attrs["sampled_as"]``,
+        JSON: N as e_lcl_ref, :mod:`bayesgran.inference.lcl`) enters the correlations as
+        that quantity, the contraction as itself.
     uninformed : sequence of Finding
         The validate-time findings of :func:`uninformed_parameters`.
     correlation_threshold, contraction_threshold : float
@@ -353,7 +363,8 @@ def identifiability_report(idata, names: Sequence[str], *,
         structural cause (a correlated G0-H0 pair); ``warnings``: one text per finding,
         each with its remedy.
     """
-    pairs = correlated_pairs(idata, names, correlation_threshold)
+    sampled = json.loads(idata.posterior.attrs.get("sampled_as") or "{}")
+    pairs = correlated_pairs(idata, [sampled.get(n, n) for n in names], correlation_threshold)
     weak = weak_contraction(idata, names, contraction_threshold)
     structural = list(uninformed)
     pair_findings = []

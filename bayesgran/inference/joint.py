@@ -55,8 +55,8 @@ from .joint_spec import PSD_PRIORS, PsdAfterTests
 from .priors import make_prior
 from .sieve import class_probabilities, sieve_arrays, simulate_passing
 from .triaxial import (TriaxialSpec, _thinned, add_triaxial_results, contraction, fisher_groups,
-                       isotropic_fit, make_simulator, posterior_mean, programme,
-                       sample_triaxial, triaxial_block, triaxial_coords)
+                       make_simulator, posterior_mean, programme, sample_triaxial,
+                       triaxial_block, triaxial_coords, triaxial_start)
 
 __all__ = ["PSD_PRIORS", "PsdAfterTests", "build_joint_model", "calibrate_joint",
            "curve_tests", "joint_identification", "predict_psds"]
@@ -244,7 +244,7 @@ def calibrate_joint(tests, isotropic, curves, spec: TriaxialSpec, psd: PsdAfterT
     """
     prog = programme(tests, isotropic)
     model, arr = build_joint_model(prog, spec, curves, psd, source)
-    idata = sample_triaxial(model, sampler, nuts_sampler, isotropic_fit(prog, spec))
+    idata = sample_triaxial(model, sampler, nuts_sampler, triaxial_start(prog, spec))
     informative_log_likelihood(idata, arr)
     add_triaxial_results(idata, model, prog, spec, sampler.random_seed, predictive_draws,
                          truth)

@@ -126,6 +126,7 @@ from ..constitutive import model as cm
 from ..constitutive.adaptive import simulate_programme_adaptive
 from ..errors import DataError, SceneError, SimulationError
 from ..interrupt import stop_sampling
+from .lcl import LCL_REFERENCE, lcl_intercept, reference_pressure, sampled_start, uses_reference
 from .priors import CONSTITUTIVE_PRIORS, make_prior
 from .residuals import (ar1_conditional, ar1_log_terms, normal_log_density, ou_path,
                         previous_points)
@@ -138,10 +139,11 @@ __all__ = ["CORRELATION", "NOISE", "NUTS_SAMPLERS", "SCALE_FLOOR", "TEST_EFFECT"
            "calibrate_triaxial", "centred_effects", "channel_scales", "contraction",
            "failure_counts",
            "fisher_groups", "identification", "initial_void_ratios", "isotropic_fit",
-           "laplace_covariance", "laplace_start", "make_forward", "make_simulator",
+           "laplace_covariance", "laplace_start", "lcl_reference", "make_forward",
+           "make_simulator",
            "oedometer_k0", "predict_at_points", "predict_paths", "posterior_mean", "programme",
            "read_truth", "sample_triaxial", "test_log_density", "triaxial_block",
-           "triaxial_coords"]
+           "triaxial_coords", "triaxial_start"]
 
 @dataclass(frozen=True, eq=False)
 class Programme:
@@ -520,6 +522,18 @@ def _priors(spec: TriaxialSpec) -> dict[str, dict]:
     return priors
 
 
+def lcl_reference(prog: Programme, spec: TriaxialSpec) -> float | None:
+    """The reference pressure (kPa) N is sampled through (:mod:`bayesgran.inference.lcl`),
+    or None where N is sampled as it is."""
+    return reference_pressure(prog) if uses_reference(spec.free, _priors(spec)) else None
+
+
+def triaxial_start(prog: Programme, spec: TriaxialSpec) -> dict[str, float]:
+    """The start values of :func:`sample_triaxial`: :func:`isotropic_fit` in the sampled
+    space."""
+    return sampled_start(isotropic_fit(prog, spec), lcl_reference(prog, spec))
+
+
 def triaxial_coords(prog: Programme, spec: TriaxialSpec) -> dict[str, list]:
     """The model coordinates of the triaxial block: ``parameter`` and ``test``."""
     return {"parameter": list(spec.free_in_order), "test": list(prog.names)}
@@ -559,7 +573,11 @@ def triaxial_block(prog: Programme, spec: TriaxialSpec, source=None, b_lambda: b
     mask = prog.mask
     drained = np.broadcast_to(prog.drained[:, None], mask.shape)
     op = ProgrammeOp(prog, spec, key=id(prog), b_lambda=b_lambda)
-    theta = {name: make_prior(name, priors[name], None, source) for name in free}
+    p_ref = lcl_reference(prog, spec)
+    theta = {name: make_prior(name, priors[name], None, source) for name in free
+             if name != "N" or p_ref is None}
+    if p_ref is not None:
+        theta["N"] = lcl_intercept(theta["lam"], priors["N"], p_ref)
     x = pt.stack([theta[n] for n in free])
     y, failed, _ = op(x)
     pm.Potential("simulation_failed",
@@ -1357,7 +1375,7 @@ def calibrate_triaxial(tests, isotropic, spec: TriaxialSpec, sampler,
 
     prog = programme(tests, isotropic, oedometer)
     model = build_triaxial_model(prog, spec, source)
-    idata = sample_triaxial(model, sampler, nuts_sampler, isotropic_fit(prog, spec))
+    idata = sample_triaxial(model, sampler, nuts_sampler, triaxial_start(prog, spec))
     add_triaxial_results(idata, model, prog, spec, sampler.random_seed, predictive_draws,
                          truth)
     idata.posterior.attrs["identification"] = json.dumps(identification(idata, prog, spec))
@@ -1373,7 +1391,8 @@ def add_triaxial_results(idata, model, prog: Programme, spec: TriaxialSpec, rand
     import json
     import warnings
 
-    names = [*spec.free_in_order, *(v for v in NOISE_PARAMETERS if v in model.named_vars)]
+    names = [*spec.free_in_order, *(v for v in (LCL_REFERENCE, *NOISE_PARAMETERS)
+                                    if v in model.named_vars)]
     with model, warnings.catch_warnings():
         # "The effect of Potentials ... is ignored": wanted here, the contraction is
         # against the priors as written (the potentials only flag failed simulations)
@@ -1394,6 +1413,10 @@ def add_triaxial_results(idata, model, prog: Programme, spec: TriaxialSpec, rand
         max_steps=spec.max_steps, scheme="adaptive Dormand-Prince 5(4)",
         residuals=spec.residuals, k0=spec.k0_label, test_effects=int(spec.test_effects),
         truth=json.dumps(dict(truth)) if truth else "")
+    p_ref = lcl_reference(prog, spec)
+    if p_ref is not None:
+        idata.posterior.attrs.update(sampled_as=json.dumps({"N": LCL_REFERENCE}),
+                                     p_lcl_ref_kPa=p_ref)
 
 
 # --- which tests identify which parameter ---------------------------------------------

@@ -192,12 +192,13 @@ class TriaxialAdapter:
 
     def calibrate(self, data, sampler):
         """NUTS from the Laplace start, as ``bayesgran run`` does (without predictions)."""
-        from ..inference.triaxial import (build_triaxial_model, isotropic_fit, programme,
-                                          sample_triaxial)
+        from ..inference.triaxial import (build_triaxial_model, programme, sample_triaxial,
+                                          triaxial_start)
 
         prog = programme(*data)
         model = build_triaxial_model(prog, self.spec, self.source)
-        idata = sample_triaxial(model, sampler, self.nuts_sampler, isotropic_fit(prog, self.spec))
+        idata = sample_triaxial(model, sampler, self.nuts_sampler,
+                                triaxial_start(prog, self.spec))
         attrs = idata.sample_stats.attrs
         idata.posterior.attrs.update(
             simulation_failures_total=int(attrs["simulation_failures_total"]),
