@@ -7,6 +7,7 @@ import pytest
 
 from bayesgran._arviz import az
 from bayesgran.cli import main
+from bayesgran.inference.calibrate import PREDICTIVE_DRAWS
 
 DEMO = "models/demo.toml"
 
@@ -21,14 +22,22 @@ def demo_run(tmp_path_factory):
 @pytest.mark.slow
 def test_demo_writes_a_posterior_arviz_opens(demo_run):
     idata = az.from_netcdf(demo_run / "posterior.nc")
-    for group in ("posterior", "posterior_predictive", "observed_data", "constant_data",
-                  "log_likelihood", "sample_stats"):
+    for group in ("posterior", "posterior_predictive", "predictions", "observed_data",
+                  "constant_data", "log_likelihood", "sample_stats"):
         assert group in idata.groups(), group
     post = idata.posterior
     assert post["lambda_p"].dims == ("chain", "draw", "sample")
     assert post["d60"].attrs["units"] == "mm"
     assert idata.posterior_predictive["passing"].dims[-2:] == ("sample", "sieve")
-    assert idata.posterior_predictive["passing_grid"].dims[-2:] == ("sample", "size")
+    # the curves on the size grid, and the replicates, at PREDICTIVE_DRAWS draws in float32
+    for name in ("passing_model", "passing_grid"):
+        da = idata.predictions[name]
+        assert da.dims == ("chain", "draw", "sample", "size") and da.dtype == "float32"
+        assert name not in post and name not in idata.posterior_predictive
+    for da in (idata.predictions, idata.posterior_predictive):
+        kept = da["draw"].values
+        assert set(kept) <= set(post["draw"].values)
+        assert da.sizes["chain"] * kept.size == PREDICTIVE_DRAWS
     # one LOO term per observed sieve (every sieve of the demo curve below dmax)
     ll = idata.log_likelihood["retained"]
     assert ll.dims == ("chain", "draw", "point") and set(ll["point_sample"].values) == {

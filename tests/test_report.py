@@ -159,3 +159,40 @@ def test_plot_psd_bands_points(missing):
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert any(t.startswith("least-squares fit") for t in labels)
     assert plot_psd_bands(idata, 0).get_title() == "sample A"
+
+
+def test_per_sample_figures_are_paged(tmp_path):
+    """Hundreds of curves give pages of PANELS_PER_PAGE panels, not one huge image."""
+    from matplotlib.figure import Figure
+
+    from bayesgran.report._html import PANELS_PER_PAGE, Figures
+
+    assert PANELS_PER_PAGE == 12
+    drawn = []
+
+    def draw(labels):
+        drawn.append(list(labels))
+        return Figure(figsize=(1, 1))
+
+    labels = [f"S{i}" for i in range(30)]
+    html = Figures(tmp_path / "many").embed_pages("psd", draw, labels, "Cap.")
+    assert drawn == [labels[:12], labels[12:24], labels[24:]]
+    assert sorted(p.name for p in (tmp_path / "many").iterdir()) == [
+        "psd_1.png", "psd_2.png", "psd_3.png"]
+    assert html.count("<figure>") == 3 and "Cap. Page 3 of 3: S24 to S29." in html
+    html = Figures(tmp_path / "few").embed_pages("psd", draw, labels[:5], "Cap.")
+    assert [p.name for p in (tmp_path / "few").iterdir()] == ["psd.png"]
+    assert drawn[-1] == labels[:5] and "Page" not in html
+
+
+def test_report_of_a_result_in_the_earlier_layout():
+    """make_idata keeps passing_model in the posterior and passing_grid in the posterior
+    predictive, as results written before the predictive groups were thinned did."""
+    from bayesgran.report.results import grid_curves
+
+    idata = make_idata()
+    assert "predictions" not in idata.groups()
+    assert grid_curves(idata, "passing_model").dims[-1] == "size"
+    assert grid_curves(idata, "passing_grid") is not None
+    with pytest.raises(KeyError, match="passing_law"):
+        grid_curves(idata, "passing_law")

@@ -157,3 +157,19 @@ def test_grid_floor_spreads_the_same_floor_mass():
     (K + 1) f is the one of the curve's own 7 classes."""
     f = grid_floor(1e-3, np.array([7, 4]), 100)
     np.testing.assert_allclose(f * 101, [7e-3, 4e-3])
+
+
+def test_thinned_draws_keep_about_the_predictive_draws_evenly_along_each_chain():
+    import xarray as xr
+
+    from bayesgran.inference.calibrate import PREDICTIVE_DRAWS, thinned_draws
+
+    post = xr.Dataset({"x": (("chain", "draw"), np.arange(4000.0).reshape(4, 1000))},
+                      coords={"chain": range(4), "draw": range(1000)})
+    thin = thinned_draws(post)
+    assert thin.sizes["chain"] * thin.sizes["draw"] == PREDICTIVE_DRAWS == 200
+    np.testing.assert_array_equal(thin["draw"].values, np.arange(0, 1000, 20))
+    np.testing.assert_array_equal(thin["x"].values[1], 1000 + np.arange(0, 1000, 20))
+    short = post.isel(chain=[0], draw=slice(0, 20))
+    assert thinned_draws(short).sizes["draw"] == 20          # fewer draws: all kept
+    assert thinned_draws(post, 1000).sizes["draw"] == 250

@@ -4,12 +4,19 @@ and the InferenceData a user keeps.
 The InferenceData groups:
 
 - ``posterior``: the model parameters (dims ``sample`` unless shared), the noise
-  parameter, the grading indices ``d10 .. d63_2`` (mm), ``Cu`` and ``Cc``, and the
-  noise-free model curve ``passing_model`` on the size grid; its attrs hold the run's
-  ``verdict`` on the curves (JSON, :func:`bayesgran.inference.psd_checks.psd_verdict`);
-- ``posterior_predictive``: replicated sieve analyses, ``passing`` at the sieve sizes
-  (``sample, sieve``) and ``passing_grid`` on a fine log-spaced grid (``sample, size``),
-  both drawn from the likelihood itself;
+  parameter, the grading indices ``d10 .. d63_2`` (mm), ``Cu`` and ``Cc``; its attrs
+  hold the run's ``verdict`` on the curves (JSON,
+  :func:`bayesgran.inference.psd_checks.psd_verdict`);
+- ``posterior_predictive``: replicated sieve analyses ``passing`` at the sieve sizes
+  (``sample, sieve``), drawn from the likelihood itself;
+- ``predictions``: on a fine log-spaced grid (``sample, size``), the noise-free model
+  curve ``passing_model`` and replicated analyses ``passing_grid``.
+
+The two predictive groups hold :data:`PREDICTIVE_DRAWS` draws, evenly spaced along each
+chain (coordinate ``draw``: the posterior draws they come from), in float32 (a passing
+fraction to 1e-7, four orders below the finest mass unit): their 5-95 % bands need no
+more, and at full draws in float64 they were 85 % of a result (a 200-curve result:
+~1 GB; :func:`thinned_draws`).
 - ``observed_data``, ``constant_data`` (sizes, dmax, units of mass), ``log_likelihood``
   (one term per observed sieve, dim ``point``: :func:`informative_log_likelihood`) and
   ``sample_stats``.
@@ -36,9 +43,12 @@ from .psd_checks import psd_verdict
 from .sieve import (LIKELIHOODS, SieveArrays, class_probabilities, floor_class_probs,
                     grid_floor, log_class_probs, sieve_arrays, simulate_passing, top_size)
 
-__all__ = ["CalibrationSpec", "NOISE_PARAMETERS", "NUTS_SAMPLERS", "SAMPLING_METHODS",
-           "SamplerSettings", "build_model", "calibrate", "independent_params",
-           "informative_log_likelihood", "size_grid", "smc_sample_stats"]
+__all__ = ["CalibrationSpec", "NOISE_PARAMETERS", "NUTS_SAMPLERS", "PREDICTIVE_DRAWS",
+           "SAMPLING_METHODS", "SamplerSettings", "build_model", "calibrate", "independent_params",
+           "informative_log_likelihood", "size_grid", "smc_sample_stats", "thinned_draws"]
+
+PREDICTIVE_DRAWS = 200
+"""Draws (over all chains) kept for the predictive groups (module docstring)."""
 
 NOISE_PARAMETERS = {"dirichlet_multinomial": "concentration", "normal": "sigma_passing"}
 """The noise parameter of each sieve likelihood (Dirichlet-multinomial precision, sd of
@@ -370,14 +380,20 @@ def _attrs(long_name, units):
     return {"long_name": long_name, "units": units}
 
 
+def thinned_draws(posterior, n_draws: int = PREDICTIVE_DRAWS):
+    """``posterior`` at about ``n_draws`` draws in all, every k-th draw of each chain
+    (dims ``chain``, ``draw`` kept; the ``draw`` coordinate names the draws kept)."""
+    step = max(1, posterior.sizes["chain"] * posterior.sizes["draw"] // n_draws)
+    return posterior.isel(draw=slice(None, None, step))
+
+
 def _derived(idata, spec, arr, grid, random_seed):
-    """Grading indices, model curves and replicated sieve analyses from the draws."""
+    """Grading indices (every draw), model curves and replicated sieve analyses (on
+    :func:`thinned_draws`)."""
     psd = spec.psd_model()
     post = idata.posterior
     n_s = len(arr.samples)
     theta = _draws(post, psd.params, n_s)
-    noise_name = NOISE_PARAMETERS[spec.likelihood]
-    noise = _draws(post, [noise_name], n_s)[noise_name]
     dmax = arr.dmax
     dims = ("chain", "draw", "sample")
     for name, value in grading_indices(psd, theta, dmax).items():
@@ -386,10 +402,14 @@ def _derived(idata, spec, arr, grid, random_seed):
                  else {"Cu": "coefficient of uniformity d60/d10",
                        "Cc": "coefficient of curvature d30^2/(d10 d60)"}[name])
         post[name] = xr.DataArray(value, dims=dims, attrs=_attrs(label, units))
-    th4 = {k: v[..., None] for k, v in theta.items()}
-    post["passing_model"] = xr.DataArray(
-        psd.cdf(grid, th4, dmax[:, None]), dims=dims + ("size",),
-        coords={"size": grid}, attrs=_attrs("model passing fraction", "1"))
+    thin = thinned_draws(post)
+    noise_name = NOISE_PARAMETERS[spec.likelihood]
+    noise = _draws(thin, [noise_name], n_s)[noise_name]
+    th4 = {k: v[..., None] for k, v in _draws(thin, psd.params, n_s).items()}
+    draw = {"draw": thin["draw"].values}
+    model = xr.DataArray(psd.cdf(grid, th4, dmax[:, None]).astype(np.float32),
+                         dims=dims + ("size",), coords={"size": grid, **draw},
+                         attrs=_attrs("model passing fraction", "1"))
     rng = np.random.default_rng(random_seed)
     pp = {}
     for var, sizes, dim in (("passing", arr.sieve_mm, "sieve"), ("passing_grid", grid, "size")):
@@ -403,9 +423,14 @@ def _derived(idata, spec, arr, grid, random_seed):
             rep = mean + noise[..., None] * rng.standard_normal(mean.shape)
         if dim == "sieve":
             rep = np.where(arr.present, rep, np.nan)
-        pp[var] = xr.DataArray(rep, dims=dims + (dim,), coords={dim: sizes},
+        pp[var] = xr.DataArray(rep.astype(np.float32), dims=dims + (dim,),
+                               coords={dim: sizes, **draw},
                                attrs=_attrs("replicated passing fraction", "1"))
-    idata.add_groups(posterior_predictive=xr.Dataset(pp, coords={"sample": list(arr.samples)}))
+    samples = {"sample": list(arr.samples)}
+    idata.add_groups(
+        posterior_predictive=xr.Dataset({"passing": pp["passing"]}, coords=samples),
+        predictions=xr.Dataset({"passing_model": model, "passing_grid": pp["passing_grid"]},
+                               coords=samples))
 
 
 def _constant_data(idata, arr, spec, grid):
@@ -463,7 +488,8 @@ def calibrate(curves, spec: CalibrationSpec = CalibrationSpec(),
     for name, u in units.items():
         if name in idata.posterior:
             idata.posterior[name].attrs.setdefault("units", u)
-    for group in ("posterior", "posterior_predictive", "observed_data", "log_likelihood"):
+    for group in ("posterior", "posterior_predictive", "predictions", "observed_data",
+                  "log_likelihood"):
         ds = idata[group]
         for coord, label in (("sieve", "sieve aperture size"), ("size", "particle size")):
             if coord in ds.coords:

@@ -19,7 +19,8 @@ the log-density -inf through a named potential (``law_support``), never NaN.
 Predictions at loads that were not observed (``predict_at``) are added to the
 InferenceData: law values ``lambda_p_law``, ``kappa_p_law`` (dims ``load``), the model
 curve ``passing_law`` (``load, size``) in the posterior group and replicated sieve
-analyses ``passing_law_grid`` in the posterior predictive; the law values on a fine
+analyses ``passing_law_grid`` in the posterior predictive (at its thinned draws, float32,
+as the calibration's own, :func:`~.calibrate.thinned_draws`); the law values on a fine
 load grid (dim ``law_load``) as ``lambda_p_law_curve``, ``kappa_p_law_curve``.
 """
 
@@ -287,7 +288,8 @@ def _add_predictions(idata, curves, spec, evo, arr, random_seed):
     loads = np.asarray(evo.predict_at if evo.predict_at is not None
                        else np.linspace(loads_obs.min(), loads_obs.max(), 25), float)
     psd = spec.psd_model()
-    grid = np.asarray(post["size"].values)
+    grid = np.asarray(idata.predictions["size"].values)
+    kept = np.isin(post["draw"].values, idata.posterior_predictive["draw"].values)
     groups = _groups(curves, evo)
     levels = sorted(set(groups))
     needs_rd = any(ls.lambda_initial_from_rd for ls in evo.laws.values() if ls)
@@ -334,10 +336,12 @@ def _add_predictions(idata, curves, spec, evo, arr, random_seed):
     post["law_load"].attrs.update({"long_name": evo.covariate, "units": evo.units})
     if curve_draws:
         post["passing_law"] = xr.DataArray(
-            np.stack(curve_draws, axis=2), dims=dims + ("size",), coords=coords,
+            np.stack(curve_draws, axis=2), dims=dims + ("size",),
+            coords={**coords, "size": grid},
             attrs={"long_name": "model passing fraction at the law's load", "units": "1"})
         idata.posterior_predictive["passing_law_grid"] = xr.DataArray(
-            np.stack(reps, axis=2), dims=dims + ("size",), coords={**coords, "size": grid},
+            np.stack(reps, axis=2)[:, kept].astype(np.float32), dims=dims + ("size",),
+            coords={**coords, "size": grid, "draw": post["draw"].values[kept]},
             attrs={"long_name": "replicated passing fraction at the law's load", "units": "1"})
     post["load"].attrs.update({"long_name": evo.covariate, "units": evo.units})
 

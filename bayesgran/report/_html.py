@@ -159,6 +159,11 @@ def flag_notes(rows) -> str:
                    for text, labels in notes if labels)
 
 
+PANELS_PER_PAGE = 12
+"""Panels of a per-sample figure page (3 columns x 4 rows): a result with hundreds of
+curves gets pages, not a 30,000-pixel image."""
+
+
 class Figures:
     """Saves figures under ``figures/`` and returns their embedded HTML."""
 
@@ -172,6 +177,19 @@ class Figures:
         data = base64.b64encode(png).decode("ascii")
         return (f'<figure><img src="data:image/png;base64,{data}" alt="{escape(name)}">'
                 f"<figcaption>{caption}</figcaption></figure>")
+
+    def embed_pages(self, name: str, draw, labels, caption: str,
+                    per_page: int = PANELS_PER_PAGE) -> str:
+        """One figure per page of at most ``per_page`` panels: ``draw(labels_of_page)``
+        makes each (``name.png`` for one page, ``name_1.png``, ... for several)."""
+        labels = list(labels)
+        pages = [labels[i:i + per_page] for i in range(0, len(labels), per_page)] or [[]]
+        if len(pages) == 1:
+            return self.embed(name, draw(pages[0]), caption)
+        return "".join(
+            self.embed(f"{name}_{i}", draw(page), f"{caption} Page {i} of {len(pages)}: "
+                       f"{escape(str(page[0]))} to {escape(str(page[-1]))}.")
+            for i, page in enumerate(pages, 1))
 
 
 class Sections:

@@ -18,8 +18,8 @@ from matplotlib.ticker import FuncFormatter, LogLocator
 
 from .._arviz import az
 from .evolution import free_params, groups
-from .results import (classical_fit, coverage, divergences, noise_params, observed_points,
-                      sample_label, sample_labels)
+from .results import (classical_fit, coverage, divergences, grid_curves, noise_params,
+                      observed_points, sample_label, sample_labels)
 
 __all__ = ["plot_psd_bands", "psd_figure", "trace_figure", "pair_figure", "ppc_figure",
            "compare_figure", "png_bytes"]
@@ -92,8 +92,8 @@ def plot_psd_bands(idata, sample, ax=None):
 
     Draws, on a semi-log axis of particle size (mm) against percent passing:
     the observed sieve points (plus 100 % at dmax), the posterior median of the
-    noise-free model curve ``posterior.passing_model``, the 50 % and 90 % bands of
-    the replicated curves ``posterior_predictive.passing_grid``, and the
+    noise-free model curve ``predictions.passing_model``, the 50 % and 90 % bands of
+    the replicated curves ``predictions.passing_grid``, and the
     least-squares fit of the same model to the observed points alone (dashed).
 
     Parameters
@@ -112,8 +112,8 @@ def plot_psd_bands(idata, sample, ax=None):
     label = sample_label(idata, sample)
     if ax is None:
         ax = Figure(figsize=(6.4, 4.4), layout="constrained").add_subplot()
-    model = idata.posterior["passing_model"]
-    grid = idata.posterior_predictive["passing_grid"]
+    model = grid_curves(idata, "passing_model")
+    grid = grid_curves(idata, "passing_grid")
     bands = 100 * np.quantile(_draws_by_size(grid, label, "size"), [0.05, 0.25, 0.75, 0.95],
                               axis=0)
     size = grid["size"].values
@@ -138,9 +138,9 @@ def plot_psd_bands(idata, sample, ax=None):
     return ax
 
 
-def psd_figure(idata) -> Figure:
-    """:func:`plot_psd_bands` for every sample, one panel each."""
-    labels = sample_labels(idata)
+def psd_figure(idata, labels=None) -> Figure:
+    """:func:`plot_psd_bands` for every sample (or those of ``labels``), one panel each."""
+    labels = sample_labels(idata) if labels is None else list(labels)
     fig, axes = _grid(len(labels), 5.6, 4.2)
     for ax, label in zip(axes, labels):
         plot_psd_bands(idata, label, ax=ax)
@@ -188,9 +188,10 @@ def pair_figure(idata) -> Figure:
     return fig
 
 
-def ppc_figure(idata) -> Figure:
-    """Observed passing at each sieve against its 5-95 % posterior predictive interval."""
-    labels = sample_labels(idata)
+def ppc_figure(idata, labels=None) -> Figure:
+    """Observed passing at each sieve against its 5-95 % posterior predictive interval,
+    for every sample (or those of ``labels``)."""
+    labels = sample_labels(idata) if labels is None else list(labels)
     fig, axes = _grid(len(labels), 5.0, 3.6)
     for ax, label in zip(axes, labels):
         cov = coverage(idata, label)

@@ -25,7 +25,7 @@ from .evolution import (curve_groups, group_column, groups, has_evolution, law_t
                         prediction_loads, untested)
 from .figures import (_MEDIAN, _OBS, _grid, _plain, _plain_2_5, _size_axis,
                       observed_points)
-from .results import sample_labels
+from .results import grid_curves, sample_labels
 
 __all__ = ["indices_figure", "stability_figure", "law_draws", "law_figure", "family_figure",
            "group_colors", "sample_colors"]
@@ -335,7 +335,7 @@ def family_figure(idata) -> Figure:
     norm = _load_norm(np.concatenate([load.values] + [pred[new[g]] for g in levels]))
     reps = idata.posterior_predictive.get("passing_law_grid") \
         if "posterior_predictive" in idata.groups() else None
-    size = post["size"].values
+    size = grid_curves(idata, "passing_model")["size"].values
     single = len(levels) == 1
     fig, axes = _grid(len(levels), 7.4 if single else 4.9, 5.0 if single else 4.1)
     legend = {}
@@ -346,7 +346,7 @@ def family_figure(idata) -> Figure:
             d, p, dmax = observed_points(idata, s)
             ax.plot(d, 100 * p, "o", color=color, ms=5, mec="white", mew=0.5, zorder=5,
                     clip_on=False)
-            model = post["passing_model"].sel(sample=s)
+            model = grid_curves(idata, "passing_model").sel(sample=s)
             ax.plot(model["size"].values, 100 * _quantiles(model, [0.5])[0], color=color,
                     lw=1.4)
             d_min, d_max = min(d_min, d[0]), max(d_max, dmax)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from functools import partial
 from html import escape
 from pathlib import Path
 
@@ -286,11 +287,12 @@ def build_report(idata, out_dir, title: str | None = None) -> Path:
     sections = Sections()
     run = sections.h2("run", "Run")  # its table needs the summary rows: filled in below
     psd = (sections.h2("psd", "PSD fits")
-           + figs.embed("psd", psd_figure(idata),
-                        "Percent passing against particle size (log scale). Red dots: "
-                        "observed sieve data and 100 % at dmax; dark line: posterior median "
-                        "model curve; shaded: 50 % and 90 % posterior predictive bands; "
-                        "dashed: classical least-squares fit."))
+           + figs.embed_pages("psd", partial(psd_figure, idata), sample_labels(idata),
+                              "Percent passing against particle size (log scale). Red "
+                              "dots: observed sieve data and 100 % at dmax; dark line: "
+                              "posterior median model curve; shaded: 50 % and 90 % "
+                              "posterior predictive bands; dashed: classical least-squares "
+                              "fit."))
     summary, rows = _summary_section(idata, sections)
     evolution, law_rows = evolution_section(idata, sections, figs)
     indices = indices_section(idata, sections, figs)
@@ -311,9 +313,9 @@ def build_report(idata, out_dir, title: str | None = None) -> Path:
                      + "; divergent transitions (if any, red) show where the sampler had "
                      "difficulties.")
         + "<h3>Posterior predictive check</h3>" + _ppc_text(idata)
-        + figs.embed("ppc", ppc_figure(idata),
-                     "Observed passing at each sieve against the 5-95 % interval of "
-                     "replicated sieve analyses (posterior_predictive.passing)."))
+        + figs.embed_pages("ppc", partial(ppc_figure, idata), sample_labels(idata),
+                           "Observed passing at each sieve against the 5-95 % interval of "
+                           "replicated sieve analyses (posterior_predictive.passing)."))
     comparison = _comparison_section(idata, figs, sections)
     provenance = provenance_section(idata, sections.h2("provenance", "Provenance"))
     body = [f"<h1>{escape(title)}</h1>", status_banner(idata), sections.contents(),

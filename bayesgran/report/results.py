@@ -21,7 +21,7 @@ from ..psd.models import PSDModel, get_model
 
 __all__ = ["RHAT_MAX", "ESS_MIN", "NOISE", "GRADING", "SummaryRow", "Coverage",
            "psd_model", "sample_labels", "sample_label", "psd_params", "noise_params",
-           "grading_names", "observed_points", "classical_fit", "summary_rows",
+           "grading_names", "grid_curves", "observed_points", "classical_fit", "summary_rows",
            "sieve_grading", "divergences", "coverage", "comparison_table"]
 
 NOISE = ("concentration", "sigma_passing")
@@ -66,6 +66,16 @@ def noise_params(idata) -> list[str]:
 def grading_names(idata) -> list[str]:
     """Grading indices present in the posterior."""
     return [g for g in GRADING if g in idata.posterior]
+
+
+def grid_curves(idata, name: str):
+    """``passing_model`` or ``passing_grid`` (dims ..., sample, size): in ``predictions``,
+    or where results written before the predictive groups were thinned kept them
+    (``posterior`` and ``posterior_predictive``)."""
+    for group in ("predictions", "posterior", "posterior_predictive"):
+        if group in idata.groups() and name in idata[group]:
+            return idata[group][name]
+    raise KeyError(f"{name} is in no group of the result")
 
 
 def observed_points(idata, sample) -> tuple[np.ndarray, np.ndarray, float]:
