@@ -4,7 +4,8 @@ and the InferenceData a user keeps.
 The InferenceData groups:
 
 - ``posterior``: the model parameters (dims ``sample`` unless shared), the noise
-  parameter, the grading indices ``d10 .. d63_2`` (mm), ``Cu`` and ``Cc``; its attrs
+  parameter, the grading indices ``d10 .. d63_2`` (mm), ``Cu`` and ``Cc`` (float32: 7
+  digits, against posterior widths of 1e-3 relative and more); its attrs
   hold the run's ``verdict`` on the curves (JSON,
   :func:`bayesgran.inference.psd_checks.psd_verdict`);
 - ``posterior_predictive``: replicated sieve analyses ``passing`` at the sieve sizes
@@ -401,7 +402,8 @@ def _derived(idata, spec, arr, grid, random_seed):
         label = (f"size passing {100 * PERCENTILES[name]:.1f} %" if name in PERCENTILES
                  else {"Cu": "coefficient of uniformity d60/d10",
                        "Cc": "coefficient of curvature d30^2/(d10 d60)"}[name])
-        post[name] = xr.DataArray(value, dims=dims, attrs=_attrs(label, units))
+        post[name] = xr.DataArray(value.astype(np.float32), dims=dims,
+                                  attrs=_attrs(label, units))
     thin = thinned_draws(post)
     noise_name = NOISE_PARAMETERS[spec.likelihood]
     noise = _draws(thin, [noise_name], n_s)[noise_name]
