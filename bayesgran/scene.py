@@ -124,7 +124,7 @@ from .inference.calibrate import (NOISE_PARAMETERS, NUTS_SAMPLERS, SAMPLING_METH
                                   CalibrationSpec, SamplerSettings)
 from .inference.derived import IndexSpec
 from .inference.evolution import EvolutionSpec, LawSpec, default_law_priors
-from .inference.priors import ALLOWED_DISTS, default_priors
+from .inference.priors import ALLOWED_DISTS, default_priors, prior_rule
 from .inference.sieve import LIKELIHOODS
 from .psd.grading import INTERPOLATIONS
 from .psd.models import MODELS
@@ -330,6 +330,9 @@ def _check_prior(prior, path: Path, key: str) -> None:
                     "bayesgran.inference.priors)" if isinstance(value, str) else "")
             raise SceneError(f"must be a finite number, got {value!r}{unit}", path,
                              f"{key}.{arg}")
+    broken = prior_rule(dist, {arg: prior[arg] for arg in args})
+    if broken:
+        raise SceneError(broken[1], path, f"{key}.{broken[0]}")
 
 
 def _check_prior_names(priors: dict, free, path: Path, prefix: str, what: str,

@@ -266,3 +266,39 @@ def test_every_shipped_scene_validates(scene_file, capsys):
     from bayesgran.cli import main
     assert main(["validate", str(scene_file)]) == 0
     assert "valid" in capsys.readouterr().out
+
+
+BAD_PRIORS = [
+    ('{ dist = "LogNormal", mu = 0.0, sigma = 0.0 }', "sigma", "must be > 0 (the scale"),
+    ('{ dist = "Normal", mu = 1.0, sigma = -1.0 }', "sigma", "must be > 0 (the scale"),
+    ('{ dist = "HalfNormal", sigma = -0.5 }', "sigma", "must be > 0 (the scale"),
+    ('{ dist = "Gamma", alpha = 0.0, beta = 1.0 }', "alpha", "must be > 0 (the shape"),
+    ('{ dist = "Beta", alpha = 2.0, beta = -1.0 }', "beta", "must be > 0 (the shape"),
+    ('{ dist = "Uniform", lower = 2.0, upper = 1.0 }', "lower", "must be below upper"),
+    ('{ dist = "TruncatedNormal", mu = 1.0, sigma = 0.5, lower = 1.0, upper = 1.0 }', "lower",
+     "must be below upper"),
+]
+
+
+@pytest.mark.parametrize("prior, arg, fragment", BAD_PRIORS,
+                         ids=[b[0].split('"')[1] + "-" + b[1] for b in BAD_PRIORS])
+def test_a_prior_outside_its_support_is_refused_before_anything_runs(tmp_path, capsys, curves,
+                                                                     prior, arg, fragment):
+    """Issue 16, hole 1: these passed validate, and run died compiling the model
+    (SamplingError: initial evaluation failed) and left a failed marker."""
+    from bayesgran.cli import main
+
+    path = write_scene(tmp_path, f"[priors]\nkappa_p = {prior}\n")
+    out = tmp_path / "out"
+    for command in (["validate", str(path)], ["run", str(path), "--out", str(out)]):
+        assert main(command) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"key 'priors.kappa_p.{arg}'" in err[0] and fragment in err[0]
+    assert not out.exists()
+    # the library path refuses it too
+    import tomllib
+
+    spec = CalibrationSpec(priors={"kappa_p": tomllib.loads(f"p = {prior}")["p"]})
+    with pytest.raises(SceneError) as info:
+        build_model(curves, spec, "s.toml")
+    assert info.value.key == f"priors.kappa_p.{arg}" and fragment in str(info.value)

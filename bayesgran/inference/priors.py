@@ -34,12 +34,14 @@ spans sieve scatter of ~7 % down to ~0.4 % at p = 0.5.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
 from ..errors import SceneError
 
-__all__ = ["ALLOWED_DISTS", "CONSTITUTIVE_PRIORS", "default_priors", "draw_prior", "make_prior"]
+__all__ = ["ALLOWED_DISTS", "CONSTITUTIVE_PRIORS", "default_priors", "draw_prior", "make_prior",
+           "prior_rule"]
 
 ALLOWED_DISTS = {
     "LogNormal": ("mu", "sigma"), "Normal": ("mu", "sigma"), "HalfNormal": ("sigma",),
@@ -73,6 +75,19 @@ def default_priors(model: str, dmax: float) -> dict[str, dict]:
     return out
 
 
+def prior_rule(dist: str, args: Mapping[str, float]) -> tuple[str, str] | None:
+    """The argument of a prior that breaks its distribution's support and the rule, or
+    None: a scale ``sigma`` or a shape ``alpha``/``beta`` that is not > 0, bounds with
+    ``lower`` not below ``upper``."""
+    for arg, what in (("sigma", "scale"), ("alpha", "shape"), ("beta", "shape")):
+        if arg in args and not args[arg] > 0:
+            return arg, f"must be > 0 (the {what} of a {dist} prior), got {args[arg]!r}"
+    if "lower" in args and not args["lower"] < args["upper"]:
+        return "lower", (f"must be below upper (a {dist} prior on [lower, upper]), got "
+                         f"lower = {args['lower']!r}, upper = {args['upper']!r}")
+    return None
+
+
 def make_prior(name: str, spec: dict, dims=None, source: str | None = None):
     """Create the PyMC random variable ``name`` from a prior spec (inside a model context)."""
     import pymc as pm
@@ -91,6 +106,9 @@ def make_prior(name: str, spec: dict, dims=None, source: str | None = None):
         if not isinstance(value, (int, float)) or not math.isfinite(value):
             raise SceneError(f"prior argument '{arg}' must be a finite number, got {value!r}",
                              source, key)
+    broken = prior_rule(dist, spec)
+    if broken:
+        raise SceneError(broken[1], source, f"{key}.{broken[0]}")
     # np.float64: PyTensor would make a float32 constant of a Python float that float32
     # holds exactly (1.5), costing ~1e-8 in the log-density
     return getattr(pm, dist)(name, **{k: np.float64(v) for k, v in spec.items()}, dims=dims)
