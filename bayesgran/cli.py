@@ -133,13 +133,13 @@ def _cmd_validate(args):
 
 
 def _cmd_run(args):
-    from .inference.store import close_run, open_run, write_netcdf
+    from .inference.store import check_output_dir, close_run, open_run, write_netcdf
     from .interrupt import interrupted, interruptible
     from .kinds import cleaning_records
     from .provenance import provenance, stamp
 
     scene, curves = _load(args.scene)
-    out_dir = Path(args.out) if args.out else scene.output_dir
+    out_dir = check_output_dir(Path(args.out) if args.out else scene.output_dir)
     target = out_dir / "posterior.nc"
     if target.exists() and not args.force:
         raise ResultExistsError(f"{target} exists; pass --force to replace it")
@@ -306,7 +306,7 @@ def _cmd_compare(args):
 
 
 def _cmd_report(args):
-    from .inference.store import read_netcdf
+    from .inference.store import check_output_dir, read_netcdf
     from .report.study import build_study_report, is_study_file
 
     path = Path(args.posterior)
@@ -321,7 +321,8 @@ def _cmd_report(args):
         raise BayesgranError(f"{path}: cannot read as a results file ({exc})") from None
     complete = int(idata.posterior.attrs.get("complete", 1))
     # a partial result's report must not replace the complete result's report beside it
-    out_dir = Path(args.out) if args.out else path.parent / ("" if complete else "partial")
+    out_dir = check_output_dir(Path(args.out) if args.out
+                               else path.parent / ("" if complete else "partial"))
     print(f"wrote {_report(idata, out_dir, idata.posterior.attrs.get('scene'))}")
 
 

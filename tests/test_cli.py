@@ -288,3 +288,35 @@ def test_report_unreadable_file(tmp_path, capsys):
     assert main(["report", str(path)]) == 2
     assert str(path) in one_error_line(capsys.readouterr().err)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["posterior.nc"]
+
+
+def _file(tmp_path):
+    path = tmp_path / "a_file"
+    path.write_text("keep me\n")
+    return path
+
+
+@pytest.mark.parametrize("out, fragment", [
+    (_file, "is a file"),
+    (lambda tmp: _file(tmp) / "sub", "lies under"),
+    (lambda tmp: Path("/dev/null"), "is not a folder"),
+    (lambda tmp: Path("/sys/bayesgran_out"), "cannot write in /sys"),
+], ids=["a file", "under a file", "/dev/null", "under /sys"])
+def test_an_output_folder_that_cannot_be_written_is_refused_first(tmp_path, capsys, monkeypatch,
+                                                                 no_sampling, out, fragment):
+    """Issue 16, hole 3: run failed in open_run (FileExistsError, NotADirectoryError,
+    PermissionError) after the model had been built; now one line, before it is."""
+    import bayesgran.cli as cli
+
+    def built(*args, **kwargs):
+        raise AssertionError("the model was built before the output folder was checked")
+    monkeypatch.setattr(cli, "_check_model", built)
+    target = out(tmp_path)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert main(["run", str(DEMO), "--out", str(target)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "output folder" in err[0] and fragment in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    if (tmp_path / "a_file").exists():
+        assert (tmp_path / "a_file").read_text() == "keep me\n"
+    assert not Path("/sys/bayesgran_out").exists()

@@ -19,9 +19,10 @@ from pathlib import Path
 
 from ..errors import BayesgranError
 
-__all__ = ["ResultExistsError", "RunInProgressError", "atomic_write", "atomic_write_bytes",
-           "atomic_write_text", "close_run", "marker_path", "open_run", "partial_path",
-           "read_marker", "read_netcdf", "write_netcdf"]
+__all__ = ["OutputError", "ResultExistsError", "RunInProgressError", "atomic_write",
+           "atomic_write_bytes", "atomic_write_text", "check_output_dir", "close_run",
+           "marker_path", "open_run", "partial_path", "read_marker", "read_netcdf",
+           "write_netcdf"]
 
 
 class ResultExistsError(BayesgranError, FileExistsError):
@@ -30,6 +31,31 @@ class ResultExistsError(BayesgranError, FileExistsError):
 
 class RunInProgressError(ResultExistsError):
     """Another run, possibly still alive, is writing the same result; ``force`` not given."""
+
+
+class OutputError(BayesgranError, OSError):
+    """The output folder cannot be made or written."""
+
+
+def check_output_dir(path) -> Path:
+    """Refuse, in one line, an output folder a run could not write (before the run
+    builds anything): a path that is, or lies under, something that is not a folder
+    (a file, ``/dev/null``), or whose nearest existing folder refuses a new entry (a
+    read-only or virtual file system such as ``/sys``). Leaves nothing behind: the
+    write is tried with a temporary folder, removed at once."""
+    path = Path(path)
+    existing = next(p for p in (path, *path.parents) if p.exists() or p.is_symlink())
+    if not existing.is_dir():
+        what = "a file" if existing.is_file() else "not a folder"
+        where = "is" if existing == path else f"lies under {existing}, which is"
+        raise OutputError(f"output folder {path} {where} {what}; name a folder with --out "
+                          "or [output] dir")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".bayesgran-probe-", dir=existing))
+    except OSError as exc:
+        raise OutputError(f"output folder {path}: cannot write in {existing} "
+                          f"({exc.strerror or exc})") from None
+    return path
 
 
 def atomic_write(path, write, force: bool = False) -> Path:
