@@ -640,7 +640,7 @@ def _triaxial_spec(section: dict, raw: dict, path: Path) -> dict:
             "atol": float(section.get("atol", 1e-9)),
             "max_steps": int(section.get("max_steps", 10000)), "nuts_sampler": sampler,
             "predictive_draws": int(section.get("predictive_draws", 200)),
-            "truth_path": (path.parent / section["truth_path"]).resolve()
+            "truth_path": _resolve(path, section["truth_path"], "triaxial.truth_path")
             if "truth_path" in section else None,
             "truth_material": section.get("truth_material"),
             "residuals": section.get("residuals", RESIDUAL_DEFAULT),
@@ -865,7 +865,16 @@ def _data_paths(data: dict, path: Path) -> tuple[Path, ...]:
         raise SceneError("list at least one data file", path, "data.path")
     if len(set(files)) != len(files):
         raise SceneError(f"a file is listed twice: {list(files)}", path, "data.path")
-    return tuple((path.parent / f).resolve() for f in files)
+    return tuple(_resolve(path, f, "data.path") for f in files)
+
+
+def _resolve(path: Path, name: str, key: str) -> Path:
+    """``name`` (a path relative to the scene file's folder) made absolute; a symlink
+    loop is a SceneError naming ``key``."""
+    try:
+        return (path.parent / name).resolve()
+    except (RuntimeError, OSError) as exc:   # RuntimeError: "Symlink loop from ..."
+        raise SceneError(f"data file {name} cannot be resolved ({exc})", path, key) from None
 
 
 def _check_files(scene: Scene) -> None:
@@ -877,7 +886,9 @@ def _check_files(scene: Scene) -> None:
                       ("data.oedometer", scene.oedometer_path), ("data.psd", scene.psd_path),
                       ("triaxial.truth_path", truth)):
         if file is not None and not file.is_file():
-            what = "is a folder, not a file" if file.is_dir() else "not found"
+            what = ("is a folder, not a file" if file.is_dir() else
+                    "is not a regular file (a device, FIFO or socket)" if file.exists()
+                    else "not found")
             raise SceneError(f"data file {file} {what} (paths are relative to the scene "
                              "file's folder)", scene.path, key)
 
@@ -895,6 +906,9 @@ def load_scene(path) -> Scene:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"not valid TOML: {exc}", path) from None
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"not UTF-8 text ({exc.reason} at byte {exc.start}): save the scene "
+                         "file as UTF-8", path) from None
     _check_types(raw, path)
     if "path" not in raw.get("data", {}):
         raise SceneError("a scene needs its data file: [data] path = \"...\"", path, "data.path")
@@ -910,22 +924,18 @@ def load_scene(path) -> Scene:
     name = raw.get("scene", {}).get("name", path.stem)
     data = raw["data"]
     data_paths = _data_paths(data, path)
+    extra = {f"{k}_path": _resolve(path, data[k], f"data.{k}") if k in data else None
+             for k in ("oedometer", "mixtures", "isotropic", "psd")}
     scene = Scene(
         path=path, name=name, description=raw.get("scene", {}).get("description", ""),
         data_path=data_paths[0], data_paths=data_paths,
-        oedometer_path=(path.parent / data["oedometer"]).resolve() if "oedometer" in data
-        else None,
         formats=_data_formats(data, path),
         samples=_samples(data, path),
         spec=spec, sampler=_sampler(raw, path, scene_kind), compare=compare,
         output_dir=Path(raw.get("output", {}).get("dir", Path("reports") / name)),
         evolution=evolution, indices=_indices(raw, path, spec.model), kind=scene_kind,
         kind_spec=None if scene_kind == "psd" else _kind_spec(scene_kind, raw, path),
-        mixtures_path=(path.parent / data["mixtures"]).resolve() if "mixtures" in data else None,
         replicates=None if "replicates" not in data else _str_list(
-            data["replicates"], path, "data.replicates"),
-        isotropic_path=(path.parent / data["isotropic"]).resolve() if "isotropic" in data
-        else None,
-        psd_path=(path.parent / data["psd"]).resolve() if "psd" in data else None)
+            data["replicates"], path, "data.replicates"), **extra)
     _check_files(scene)
     return scene

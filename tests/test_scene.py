@@ -302,3 +302,31 @@ def test_a_prior_outside_its_support_is_refused_before_anything_runs(tmp_path, c
     with pytest.raises(SceneError) as info:
         build_model(curves, spec, "s.toml")
     assert info.value.key == f"priors.kappa_p.{arg}" and fragment in str(info.value)
+
+
+def _loop(tmp_path):
+    (tmp_path / "a.csv").symlink_to(tmp_path / "b.csv")
+    (tmp_path / "b.csv").symlink_to(tmp_path / "a.csv")
+    return b'[data]\npath = "a.csv"\n'
+
+
+@pytest.mark.parametrize("make, key, fragment", [
+    (lambda tmp: '[scene]\nname = "caf\xe9"\n[data]\npath = "x.csv"\n'.encode("latin-1"),
+     None, "not UTF-8 text (invalid continuation byte at byte 19)"),
+    (_loop, "data.path", "cannot be resolved (Symlink loop"),
+    (lambda tmp: b'[data]\npath = "/dev/zero"\n', "data.path",
+     "is not a regular file (a device, FIFO or socket)"),
+], ids=["latin-1 scene", "symlink loop", "device"])
+def test_scene_encodings_and_odd_paths_are_one_line(tmp_path, capsys, make, key, fragment):
+    """Issue 16, hole 7 (and the non-regular files of hole 10): UnicodeDecodeError and
+    RuntimeError tracebacks before; /dev/zero was 'not found'."""
+    from bayesgran.cli import main
+
+    scene = tmp_path / "scene.toml"
+    scene.write_bytes(make(tmp_path))
+    with pytest.raises(SceneError) as info:
+        load_scene(scene)
+    assert info.value.key == key and fragment in str(info.value)
+    assert main(["validate", str(scene)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and fragment in err[0]
