@@ -245,13 +245,33 @@ def _keep_partial(idata, target, prov, sampler, stop) -> int:
     return stop.exit_code
 
 
+def _require_posterior(idata) -> None:
+    if "posterior" not in idata.groups():
+        raise BayesgranError("not a bayesgran result: the file has no posterior group "
+                             f"(groups: {', '.join(idata.groups()) or 'none'})")
+
+
 def _report(idata, out_dir, title):
-    """The PSD report, or the report of the result's scene kind."""
-    if idata.posterior.attrs.get("scene_kind", "psd") != "psd":
-        from .report.kinds import build_kind_report
-        return build_kind_report(idata, out_dir, title)
-    from .report import build_report
-    return build_report(idata, out_dir, title=title)
+    """The PSD report, or the report of the result's scene kind. A file that is not a
+    complete bayesgran result (no posterior, a group or variable its kind has missing)
+    is one BayesgranError, and a figures folder this call made is not left behind."""
+    _require_posterior(idata)
+    kind = idata.posterior.attrs.get("scene_kind", "psd")
+    figures = Path(out_dir) / "figures"
+    existed = figures.exists()
+    try:
+        if kind != "psd":
+            from .report.kinds import build_kind_report
+            return build_kind_report(idata, out_dir, title)
+        from .report import build_report
+        return build_report(idata, out_dir, title=title)
+    except (AttributeError, KeyError) as exc:
+        if not existed and figures.is_dir() and not any(figures.iterdir()):
+            figures.rmdir()
+        missing = str(exc).strip("'\"").split("attribute ")[-1]
+        raise BayesgranError(f"cannot report a {kind} result from this file: it lacks "
+                             f"{missing}, which a {kind} result has (groups: "
+                             f"{', '.join(idata.groups())})") from None
 
 
 def _derived(idata, scene, curves):
@@ -319,6 +339,7 @@ def _cmd_report(args):
         raise
     except (OSError, ValueError) as exc:  # not NetCDF/HDF5: one line, not a traceback
         raise BayesgranError(f"{path}: cannot read as a results file ({exc})") from None
+    _require_posterior(idata)
     complete = int(idata.posterior.attrs.get("complete", 1))
     # a partial result's report must not replace the complete result's report beside it
     out_dir = check_output_dir(Path(args.out) if args.out

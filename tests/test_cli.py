@@ -320,3 +320,34 @@ def test_an_output_folder_that_cannot_be_written_is_refused_first(tmp_path, caps
     if (tmp_path / "a_file").exists():
         assert (tmp_path / "a_file").read_text() == "keep me\n"
     assert not Path("/sys/bayesgran_out").exists()
+
+
+def _result(tmp_path, groups):
+    import numpy as np
+    import xarray as xr
+
+    from bayesgran._arviz import az
+
+    path = tmp_path / "odd.nc"
+    data = {name: xr.Dataset({var: (("chain", "draw"), np.ones((2, 5))) for var in names},
+                             attrs=attrs)
+            for name, (names, attrs) in groups.items()}
+    az.InferenceData(**data).to_netcdf(path)
+    return path
+
+
+@pytest.mark.parametrize("groups, fragment", [
+    ({}, "no posterior group (groups: none)"),
+    ({"sample_stats": (["diverging"], {})}, "no posterior group (groups: sample_stats)"),
+    ({"posterior": (["lambda_p", "kappa_p"], {})}, "cannot report a psd result"),
+    ({"posterior": (["foo"], {"scene_kind": "weibull"})}, "cannot report a weibull result"),
+    ({"posterior": (["G0"], {"scene_kind": "triaxial"})}, "cannot report a triaxial result"),
+], ids=["no groups", "no posterior", "posterior only", "unrelated", "triaxial posterior only"])
+def test_report_on_a_file_that_is_not_a_complete_result(tmp_path, capsys, groups, fragment):
+    """Issue 16, hole 6: AttributeError tracebacks, some leaving an empty figures/."""
+    path = _result(tmp_path, groups)
+    out = tmp_path / "out"
+    assert main(["report", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and fragment in err[0], err
+    assert not (out / "figures").exists() and not (out / "report.html").exists()
