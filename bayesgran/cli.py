@@ -164,6 +164,7 @@ def _cmd_run(args):
             write_netcdf(stamp(idata, prov), target, force=args.force)
             written = True
             close_run(target, "complete")
+            _drop_superseded_partial(target)
     except BaseException as exc:
         if not written:
             close_run(target, "interrupted" if isinstance(exc, KeyboardInterrupt)
@@ -226,6 +227,24 @@ def _calibrate(scene, curves, sampler):
     return idata
 
 
+def _drop_superseded_partial(target) -> None:
+    """Remove the partial result (and its ``partial/`` report) of an earlier interrupted
+    run into the same folder, now that a complete result is there, and say so."""
+    import shutil
+
+    from .inference.store import partial_path
+
+    partial, report = partial_path(target), target.parent / "partial"
+    gone = [p for p in (partial, report) if p.exists()]
+    if partial.exists():
+        partial.unlink()
+    if report.is_dir():
+        shutil.rmtree(report)
+    if gone:
+        print(f"bayesgran: removed {' and '.join(map(str, gone))}, the partial result of an "
+              f"earlier interrupted run, superseded by {target}", file=sys.stderr)
+
+
 def _keep_partial(idata, target, prov, sampler, stop) -> int:
     """Write the draws of an interrupted run to the partial file; returns the exit code."""
     from .inference.store import close_run, partial_path, write_netcdf
@@ -233,6 +252,9 @@ def _keep_partial(idata, target, prov, sampler, stop) -> int:
 
     if idata is None:
         note = f"interrupted {stop} before any draw could be kept; nothing written"
+        if partial_path(target).exists():
+            note += (f" ({partial_path(target)} is the partial result of an earlier "
+                     "interrupted run)")
     else:
         partial = partial_path(target)
         write_netcdf(stamp(idata, prov, interrupted=str(stop)), partial, force=True)
@@ -380,10 +402,18 @@ def _cmd_recover(args):
         print(f"wrote {build_study_report(study, path.parent)}")
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument error is one line, as every other refusal (argparse prints the usage
+    first); ``-h`` still shows the usage."""
+
+    def error(self, message):
+        self.exit(2, f"bayesgran: error: {self.prog}: {message} (see {self.prog} -h)\n")
+
+
 def _parser():
-    parser = argparse.ArgumentParser(prog="bayesgran", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="bayesgran", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"bayesgran {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = sub.add_parser("run", help="calibrate a scene and write posterior.nc + report.html")
     run.add_argument("scene")
     run.add_argument("--force", action="store_true", help="replace an existing posterior.nc")

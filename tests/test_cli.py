@@ -351,3 +351,20 @@ def test_report_on_a_file_that_is_not_a_complete_result(tmp_path, capsys, groups
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and fragment in err[0], err
     assert not (out / "figures").exists() and not (out / "report.html").exists()
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    ([], "the following arguments are required: command"),
+    (["run"], "bayesgran run: the following arguments are required: scene"),
+    (["frobnicate"], "invalid choice: 'frobnicate'"),
+    (["validate", "s.toml", "--bogus"], "unrecognized arguments: --bogus"),
+], ids=["no command", "no scene", "unknown command", "unknown option"])
+def test_argument_errors_are_one_line(capsys, argv, fragment):
+    """Issue 16, hole 12: argparse printed its usage before the error."""
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("bayesgran: error: ") and fragment in err[0]
+    assert err[0].endswith("-h)") and captured.out == ""

@@ -262,3 +262,42 @@ def test_killed_run_leaves_its_marker_and_the_next_run_says_so(tmp_path, earlier
     assert read_provenance(result)["scene_sha256"] == sha256_file(small)
     page = (earlier / "report.html").read_text(encoding="utf-8")
     assert "Provenance" in page and "PARTIAL RESULT" not in page
+
+
+@pytest.mark.slow
+def test_a_complete_run_removes_the_partial_result_it_supersedes(tmp_path, capsys):
+    """Issue 16, hole 12: a complete run left an earlier posterior.partial.nc and its
+    partial/ report beside the new result, where they read as current."""
+    out = tmp_path / "out"
+    (out / "partial").mkdir(parents=True)
+    (out / "partial" / "report.html").write_text("old partial report")
+    partial_path(out / "posterior.nc").write_bytes(b"old partial draws")
+    scene = write_scene(tmp_path, draws=20, tune=10, chains=1)
+    assert main(["run", str(scene), "--out", str(out), "--quiet", "--no-report"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["posterior.nc"]
+    err = capsys.readouterr().err
+    assert "removed" in err and "posterior.partial.nc" in err and "superseded by" in err
+
+
+def test_an_interrupt_before_any_draw_names_the_earlier_partial_file(tmp_path, capsys,
+                                                                    monkeypatch):
+    """Issue 16, hole 12: 'nothing written' said nothing of the earlier partial file,
+    which stays."""
+    import bayesgran.cli as cli
+
+    class Stop:
+        exit_code = 130
+
+        def __str__(self):
+            return "at 2026-12-17 by SIGINT"
+
+    out = tmp_path / "out"
+    out.mkdir()
+    partial_path(out / "posterior.nc").write_bytes(b"old partial draws")
+    monkeypatch.setattr(cli, "_sample", lambda *a, **k: None)
+    monkeypatch.setattr("bayesgran.interrupt.interrupted", lambda: Stop())
+    assert main(["run", str(write_scene(tmp_path)), "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "nothing written" in err and "posterior.partial.nc is the partial result of an "\
+        "earlier interrupted run" in err
+    assert partial_path(out / "posterior.nc").read_bytes() == b"old partial draws"
