@@ -301,3 +301,27 @@ def test_an_interrupt_before_any_draw_names_the_earlier_partial_file(tmp_path, c
     assert "nothing written" in err and "posterior.partial.nc is the partial result of an "\
         "earlier interrupted run" in err
     assert partial_path(out / "posterior.nc").read_bytes() == b"old partial draws"
+
+
+
+def test_two_runs_starting_at_the_same_instant_cannot_both_claim_the_folder(tmp_path):
+    """Issue 16, hole 9: the marker check and write were two steps, and two open_run calls
+    at the same instant both proceeded in about a quarter of trials."""
+    import multiprocessing as mp
+
+    from _race import TRIALS, claim
+
+    ctx = mp.get_context("spawn")      # the child imports only _race and the store
+    barrier, outcomes = ctx.Barrier(2), ctx.Queue()
+    procs = [ctx.Process(target=claim, args=(tmp_path, barrier, outcomes)) for _ in "ab"]
+    for p in procs:
+        p.start()
+    got = {}
+    for _ in range(2 * TRIALS):
+        trial, outcome = outcomes.get(timeout=120)
+        got.setdefault(trial, []).append(outcome)
+    for p in procs:
+        p.join(timeout=60)
+    assert all(sorted(v) == ["claimed", "refused"] for v in got.values()), got
+    assert len(got) == TRIALS
+    assert sorted(p.name for p in (tmp_path / "t0").iterdir()) == ["posterior.nc.running"]

@@ -11,6 +11,7 @@ longer exists belongs to a run that was killed. An interrupted run's draws go to
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import socket
@@ -177,19 +178,36 @@ def open_run(result, prov: dict, force: bool = False) -> str | None:
         The marker's process is alive (or on another host) and ``force`` is not given.
     """
     result = Path(result)
-    marker = read_marker(result)
-    note = None
-    if marker is not None:
-        if marker.get("state") == "running" and _alive(marker) and not force:
-            raise RunInProgressError(f"another run ({_describe(marker)}) is writing {result} "
-                                     f"(marker {marker_path(result)}); wait for it, or pass "
-                                     "--force if it is gone")
-        note = _previous_run(result, marker)
-    record = {"state": "running", "pid": os.getpid(), "host": socket.gethostname(),
-              "started_utc": prov.get("started_utc"), "scene_file": prov.get("scene_file"),
-              "scene_sha256": prov.get("scene_sha256"), "command": prov.get("command")}
-    atomic_write_text(json.dumps(record, indent=1) + "\n", marker_path(result))
+    result.parent.mkdir(parents=True, exist_ok=True)
+    with _folder_lock(result.parent):   # check and write as one step between processes
+        marker = read_marker(result)
+        note = None
+        if marker is not None:
+            if marker.get("state") == "running" and _alive(marker) and not force:
+                raise RunInProgressError(f"another run ({_describe(marker)}) is writing "
+                                         f"{result} (marker {marker_path(result)}); wait for "
+                                         "it, or pass --force if it is gone")
+            note = _previous_run(result, marker)
+        record = {"state": "running", "pid": os.getpid(), "host": socket.gethostname(),
+                  "started_utc": prov.get("started_utc"), "scene_file": prov.get("scene_file"),
+                  "scene_sha256": prov.get("scene_sha256"), "command": prov.get("command")}
+        atomic_write_text(json.dumps(record, indent=1) + "\n", marker_path(result))
     return note
+
+
+@contextlib.contextmanager
+def _folder_lock(folder: Path):
+    """An exclusive ``flock`` on the folder itself (no lock file left behind; the kernel
+    releases it if the process dies), so that two runs starting at the same instant
+    cannot both find no live marker: the second waits, then sees the first's."""
+    import fcntl
+
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
 
 
 def close_run(result, state: str, note: str = "") -> None:
