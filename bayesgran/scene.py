@@ -868,6 +868,20 @@ def _data_paths(data: dict, path: Path) -> tuple[Path, ...]:
     return tuple(_resolve(path, f, "data.path") for f in files)
 
 
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]*")
+
+
+def _folder_name(name: str, path: Path) -> str:
+    """``[scene] name``: it names the output folder (``reports/<name>``), so letters,
+    digits and ``. _ + -`` only, starting with a letter or digit (no path separators, no
+    ``..``, no leading dot: a name cannot write outside ``reports/``)."""
+    if not _NAME.fullmatch(name) or ".." in name:
+        raise SceneError(f"the scene name {name!r} names its output folder reports/<name>: "
+                         "use letters, digits and . _ + - only, starting with a letter or "
+                         "digit (no / or ..)", path, "scene.name")
+    return name
+
+
 def _resolve(path: Path, name: str, key: str) -> Path:
     """``name`` (a path relative to the scene file's folder) made absolute; a symlink
     loop is a SceneError naming ``key``."""
@@ -921,7 +935,7 @@ def load_scene(path) -> Scene:
         _psd_prior_names(spec, evolution, path)
     compare = _compare(raw, path, spec, evolution)
     _check_units(raw, path)
-    name = raw.get("scene", {}).get("name", path.stem)
+    name = _folder_name(raw.get("scene", {}).get("name", path.stem), path)
     data = raw["data"]
     data_paths = _data_paths(data, path)
     extra = {f"{k}_path": _resolve(path, data[k], f"data.{k}") if k in data else None

@@ -330,3 +330,14 @@ def test_scene_encodings_and_odd_paths_are_one_line(tmp_path, capsys, make, key,
     assert main(["validate", str(scene)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and fragment in err[0]
+
+
+@pytest.mark.parametrize("name", ["../../escaped", "/tmp/abs", "a/b", ".hidden", "", "..",
+                                  "x..y", "tab\tname", "caf\u00e9"])
+def test_a_scene_name_that_is_not_a_folder_name_is_refused(tmp_path, name):
+    """Issue 16, hole 10: name = "../../escaped" wrote outside reports/."""
+    path = write_scene(tmp_path, f'[scene]\nname = "{name}"\n'.replace("\t", "\\t"))
+    with pytest.raises(SceneError, match="names its output folder") as info:
+        load_scene(path)
+    assert info.value.key == "scene.name"
+
