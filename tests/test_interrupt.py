@@ -325,3 +325,40 @@ def test_two_runs_starting_at_the_same_instant_cannot_both_claim_the_folder(tmp_
     assert all(sorted(v) == ["claimed", "refused"] for v in got.values()), got
     assert len(got) == TRIALS
     assert sorted(p.name for p in (tmp_path / "t0").iterdir()) == ["posterior.nc.running"]
+
+
+def test_an_interrupt_while_a_compared_model_compiles_keeps_the_main_model(tmp_path, capsys,
+                                                                          monkeypatch):
+    """Issue 16, hole 2: Ctrl-C while a later [compare] model compiled or tuned said
+    'before any draw could be kept; nothing written' although the main model had all
+    its draws. Now they go to the partial result."""
+    import numpy as np
+
+    from bayesgran._arviz import az
+
+    compare = importlib.import_module("bayesgran.inference.compare")
+    main_fit = az.from_dict(posterior={"a": np.ones((2, 30))},
+                            sample_stats={"diverging": np.zeros((2, 30), bool)})
+    calls = []
+
+    def calibrate(curves, spec, sampler, source):
+        calls.append(spec.model)
+        if len(calls) == 1:
+            return main_fit
+        os.kill(os.getpid(), signal.SIGINT)      # lands while the second model compiles
+        time.sleep(5)
+        raise AssertionError("the interrupt did not arrive")
+
+    monkeypatch.setattr(compare, "calibrate", calibrate)
+    scene = write_scene(tmp_path)
+    text = scene.read_text().replace("[sampler]", '[model]\npsd = "ggsm"\n[compare]\n'
+                                     'models = ["ggsm", "tong"]\n[sampler]')
+    scene.write_text(text)
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--quiet", "--no-report"]) == 130
+    assert calls == ["ggsm", "tong"]
+    err = capsys.readouterr().err
+    assert "nothing written" not in err and "30 draws" in err
+    partial = read_netcdf(partial_path(out / "posterior.nc"))
+    assert partial.posterior.sizes["draw"] == 30 and int(partial.posterior.attrs["complete"]) == 0
+    assert not (out / "posterior.nc").exists()

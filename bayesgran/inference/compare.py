@@ -107,8 +107,9 @@ def compare_models(curves, models: Sequence[str], spec: CalibrationSpec = Calibr
         the log evidence (:func:`with_evidence`); None when the run was interrupted
         (:mod:`bayesgran.interrupt`).
     fits : dict of str to InferenceData
-        The posterior of every model; when interrupted, those sampled so far, the last
-        one partial.
+        The posterior of every model; when interrupted, those sampled so far (the last
+        one partial if the interrupt came while it sampled, left out if it came while it
+        compiled or tuned).
     """
     if spec.likelihood != "dirichlet_multinomial":
         raise ValueError("model comparison uses the dirichlet_multinomial likelihood")
@@ -116,7 +117,14 @@ def compare_models(curves, models: Sequence[str], spec: CalibrationSpec = Calibr
         raise ValueError(f"compare needs at least two different models, got {list(models)}")
     fits = {}
     for name in models:
-        fits[name] = calibrate(curves, compared_spec(spec, name), sampler, source)
+        try:
+            fits[name] = calibrate(curves, compared_spec(spec, name), sampler, source)
+        except (KeyboardInterrupt, ValueError):
+            # interrupted while a later model compiled or tuned (pm.sample raises
+            # ValueError when no chain got past tuning): the models sampled so far stand
+            if interrupted() is None or not fits:
+                raise
+            return None, fits
         if interrupted():
             return None, fits
     with warnings.catch_warnings():
