@@ -43,6 +43,7 @@ def test_demo_writes_a_posterior_arviz_opens(demo_run):
     assert ll.dims == ("chain", "draw", "point") and set(ll["point_sample"].values) == {
         "VS=20MPa"}
     assert ll.sizes["point"] == int(idata.constant_data["present"].sum())
+    assert ll.dtype == "float32" and post["d60"].dtype == "float32"   # compact storage
     assert idata.constant_data["size_mm"].attrs["units"] == "mm"
     # the demo curve was generated with lambda_p = 0.471, kappa_p = 0.676 (table 3.1)
     lam = post["lambda_p"].quantile([0.05, 0.95]).values

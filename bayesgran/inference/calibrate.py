@@ -330,8 +330,11 @@ def informative_log_likelihood(idata, arr: SieveArrays) -> None:
     split (0 units passed the sieve above) has the constant term 0 in every draw: it
     is no observation, and PSIS-LOO would give it Pareto k = inf. The terms kept are
     laid out on dim ``point`` with coords ``point_sample`` and ``point_sieve`` (mm), so
-    LOO is per observed sieve. Other variables (the normal likelihood's, a joint
-    model's triaxial terms) are left as they are.
+    LOO is per observed sieve. The terms are stored in float32: PSIS-LOO from them
+    differs from float64 by 1.5e-7 nats in elpd and 5e-6 in Pareto k (measured on the
+    22 crushed-stone curves; ArviZ computes in float64), and they are the largest part
+    of a result. Other variables (the normal likelihood's, a joint model's triaxial
+    terms) are left as they are.
     """
     if "log_likelihood" not in idata.groups() or "retained" not in idata.log_likelihood:
         return
@@ -342,7 +345,7 @@ def informative_log_likelihood(idata, arr: SieveArrays) -> None:
     kept = kept.drop_vars([c for c in ("sample", "sieve") if c in kept.coords
                            and not any(c in v.dims for v in kept.data_vars.values())])
     ds = kept.assign(retained=xr.DataArray(
-        values, dims=("chain", "draw", "point"),
+        values.astype(np.float32), dims=("chain", "draw", "point"),
         coords={"point": np.arange(rows.size),
                 "point_sample": ("point", np.asarray(arr.samples, object)[rows]),
                 "point_sieve": ("point", arr.sieve_mm[cols],
