@@ -59,6 +59,8 @@ def test_dobrany_scene_reads_the_unedited_lab_files():
     assert {Path(r["path"]).name for r in records} == {"CID_REC_1.csv", "CID_REC_3.csv",
                                                        "OED_REC_1.csv"}
     assert any(Path(r["path"]).name == "CID_REC_3.csv" and r["line"] == 21 for r in records)
+    # the residual model chosen by leave-one-test-out: AR(1) with test effects
+    assert scene.kind_spec["residuals"] == "ar1" and scene.kind_spec["test_effects"] is True
 
 
 def test_provenance_records_every_lab_file():
