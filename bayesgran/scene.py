@@ -868,17 +868,18 @@ def _data_paths(data: dict, path: Path) -> tuple[Path, ...]:
     return tuple(_resolve(path, f, "data.path") for f in files)
 
 
-_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]*")
+_NAME = re.compile(r"\w[\w.+ -]*")
 
 
 def _folder_name(name: str, path: Path) -> str:
-    """``[scene] name``: it names the output folder (``reports/<name>``), so letters,
-    digits and ``. _ + -`` only, starting with a letter or digit (no path separators, no
-    ``..``, no leading dot: a name cannot write outside ``reports/``)."""
+    """``[scene] name`` (default: the scene file's stem): it names the output folder
+    (``reports/<name>``), so letters (any script), digits, spaces and ``. _ + -`` only,
+    starting with a letter or digit (no path separators, no ``..``, no leading dot: a
+    name cannot write outside ``reports/``)."""
     if not _NAME.fullmatch(name) or ".." in name:
         raise SceneError(f"the scene name {name!r} names its output folder reports/<name>: "
-                         "use letters, digits and . _ + - only, starting with a letter or "
-                         "digit (no / or ..)", path, "scene.name")
+                         "use letters, digits, spaces and . _ + - only, starting with a "
+                         "letter or digit (no / or ..)", path, "scene.name")
     return name
 
 

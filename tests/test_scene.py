@@ -332,8 +332,8 @@ def test_scene_encodings_and_odd_paths_are_one_line(tmp_path, capsys, make, key,
     assert len(err) == 1 and fragment in err[0]
 
 
-@pytest.mark.parametrize("name", ["../../escaped", "/tmp/abs", "a/b", ".hidden", "", "..",
-                                  "x..y", "tab\tname", "caf\u00e9"])
+@pytest.mark.parametrize("name", ["../../escaped", "/tmp/abs", "a/b", "a\\\\b", ".hidden", "",
+                                  "..", "x..y", "tab\tname", " lead"])
 def test_a_scene_name_that_is_not_a_folder_name_is_refused(tmp_path, name):
     """Issue 16, hole 10: name = "../../escaped" wrote outside reports/."""
     path = write_scene(tmp_path, f'[scene]\nname = "{name}"\n'.replace("\t", "\\t"))
@@ -341,3 +341,8 @@ def test_a_scene_name_that_is_not_a_folder_name_is_refused(tmp_path, name):
         load_scene(path)
     assert info.value.key == "scene.name"
 
+
+
+@pytest.mark.parametrize("name", ["Dobrany sand", "caf\u00e9_1", "run-2.b+c"])
+def test_a_scene_name_may_be_any_folder_name(tmp_path, name):
+    assert load_scene(write_scene(tmp_path, f'[scene]\nname = "{name}"\n')).name == name
