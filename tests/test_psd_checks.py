@@ -114,7 +114,7 @@ def test_informative_log_likelihood_drops_padding_and_empty_sieves():
     pairs = list(zip(kept["point_sample"].values, kept["point_sieve"].values))
     assert pairs == [("a", 0.075), ("a", 0.15), ("a", 0.3), ("b", 0.15), ("b", 2.36),
                      ("c", 0.15), ("c", 0.3)]
-    np.testing.assert_array_equal(kept.values[..., 3], before[:, :, 1, 1])
+    np.testing.assert_array_equal(kept.values[..., 3], before[:, :, 1, 1].astype(np.float32))
 
 
 @pytest.mark.slow

@@ -418,7 +418,7 @@ def test_identified_by_is_computed_from_the_file(tmp_path):
     section = dict(triaxial_sections(idata, tmp_path))["Identifiability"]
     assert "computed when this report was built" in section
     assert "lam and N correlate at r = -0.99" in section
-    assert "remedy: add an isotropic or oedometer test" in section
+    assert "remedy: give N a LogNormal prior" in section     # N was sampled directly
     assert "G0 barely contracted" in section and "bender-element" in section
 
 

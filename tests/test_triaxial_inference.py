@@ -139,11 +139,18 @@ def test_failed_simulation_is_minus_inf_with_finite_gradient_and_counted():
     assert after["simulations"] - before["simulations"] == 2
 
 
+def _lam_n(point, prog, spec):
+    """lam and N at a model point: N sampled through e_lcl_ref (inference/lcl.py)."""
+    lam = np.exp(point["lam_log__"])
+    return lam, np.exp(point["e_lcl_ref_log__"]) * tx.lcl_reference(prog, spec) ** lam
+
+
 def test_isotropic_term_is_the_icl():
     prog = _small_programme()
-    model = tx.build_triaxial_model(prog, _spec(free=("lam", "N")))
+    spec = _spec(free=("lam", "N"))
+    model = tx.build_triaxial_model(prog, spec)
     point = model.initial_point()
-    lam, N = np.exp(point["lam_log__"]), np.exp(point["N_log__"])
+    lam, N = _lam_n(point, prog, spec)
     sigma_e = np.exp(point["sigma_e_log__"])
     from scipy import stats
     p, e = prog.iso_p[prog.iso_mask], prog.iso_e[prog.iso_mask]
@@ -470,9 +477,10 @@ def test_oedometer_term_is_the_k0_line_without_its_anchor():
     np.testing.assert_allclose(prog.oed_unload_e[0], oed.e0 - (1 + oed.e0) * (
         oed.unloading_axial_strain - oed.axial_strain[0]), rtol=1e-12)
     for spec_k0, expected_k0 in ((k0, k0), (None, cm.jaky_k0(CHANGHE_ROCKFILL.M))):
-        model = tx.build_triaxial_model(prog, _ch_spec(("lam", "N"), k0=spec_k0))
+        spec = _ch_spec(("lam", "N"), k0=spec_k0)
+        model = tx.build_triaxial_model(prog, spec)
         point = model.initial_point()
-        lam, N = np.exp(point["lam_log__"]), np.exp(point["N_log__"])
+        lam, N = _lam_n(point, prog, spec)
         sigma_e = np.exp(point["sigma_e_log__"])
         e_model = cm.oedometer_void_ratio(sv[1:], sv[0], 0.40, expected_k0, N, lam)
         terms = _pointwise(model, "e_oed_obs")(point)
