@@ -232,9 +232,9 @@ def _drop_superseded_partial(target) -> None:
     run into the same folder, now that a complete result is there, and say so."""
     import shutil
 
-    from .inference.store import partial_path
+    from .inference.store import partial_path, partial_report_dir
 
-    partial, report = partial_path(target), target.parent / "partial"
+    partial, report = partial_path(target), partial_report_dir(target)
     gone = [p for p in (partial, report) if p.exists()]
     if partial.exists():
         partial.unlink()
@@ -290,7 +290,8 @@ def _report(idata, out_dir, title):
     except (AttributeError, KeyError) as exc:
         if not existed and figures.is_dir() and not any(figures.iterdir()):
             figures.rmdir()
-        missing = str(exc).strip("'\"").split("attribute ")[-1]
+        name = exc.name if isinstance(exc, AttributeError) else (exc.args or [None])[0]
+        missing = repr(name) if name else str(exc)
         raise BayesgranError(f"cannot report a {kind} result from this file: it lacks "
                              f"{missing}, which a {kind} result has (groups: "
                              f"{', '.join(idata.groups())})") from None
@@ -348,7 +349,7 @@ def _cmd_compare(args):
 
 
 def _cmd_report(args):
-    from .inference.store import check_output_dir, read_netcdf
+    from .inference.store import check_output_dir, partial_report_dir, read_netcdf
     from .report.study import build_study_report, is_study_file
 
     path = Path(args.posterior)
@@ -365,7 +366,7 @@ def _cmd_report(args):
     complete = int(idata.posterior.attrs.get("complete", 1))
     # a partial result's report must not replace the complete result's report beside it
     out_dir = check_output_dir(Path(args.out) if args.out
-                               else path.parent / ("" if complete else "partial"))
+                               else path.parent if complete else partial_report_dir(path))
     print(f"wrote {_report(idata, out_dir, idata.posterior.attrs.get('scene'))}")
 
 

@@ -319,8 +319,9 @@ def _add_predictions(idata, curves, spec, evo, arr, random_seed):
         dmax = float(arr.dmax[members].max())
         curve_draws.append(psd.cdf(grid, theta, dmax))
         floor = grid_floor(spec.floor, arr.n_classes[members].mean(), grid.size)
-        reps.append(simulate_passing(class_probabilities(psd, theta, grid, dmax, floor),
-                                     noise[..., None], arr.resolution, rng))
+        kept_theta = {t: v[:, kept] for t, v in theta.items()}   # the predictive draws
+        reps.append(simulate_passing(class_probabilities(psd, kept_theta, grid, dmax, floor),
+                                     noise[:, kept, None], arr.resolution, rng))
     dims = ("chain", "draw", "group", "load")
     coords = {"group": levels, "load": loads}
     for target, v in law_draws.items():
@@ -340,7 +341,7 @@ def _add_predictions(idata, curves, spec, evo, arr, random_seed):
             coords={**coords, "size": grid},
             attrs={"long_name": "model passing fraction at the law's load", "units": "1"})
         idata.posterior_predictive["passing_law_grid"] = xr.DataArray(
-            np.stack(reps, axis=2)[:, kept].astype(np.float32), dims=dims + ("size",),
+            np.stack(reps, axis=2).astype(np.float32), dims=dims + ("size",),
             coords={**coords, "size": grid, "draw": post["draw"].values[kept]},
             attrs={"long_name": "replicated passing fraction at the law's load", "units": "1"})
     post["load"].attrs.update({"long_name": evo.covariate, "units": evo.units})

@@ -22,8 +22,8 @@ from ..errors import BayesgranError
 
 __all__ = ["OutputError", "ResultExistsError", "RunInProgressError", "atomic_write",
            "atomic_write_bytes", "atomic_write_text", "check_output_dir", "close_run",
-           "marker_path", "open_run", "partial_path", "read_marker", "read_netcdf",
-           "write_netcdf"]
+           "marker_path", "open_run", "partial_path", "partial_report_dir", "read_marker",
+           "read_netcdf", "write_netcdf"]
 
 
 class ResultExistsError(BayesgranError, FileExistsError):
@@ -105,6 +105,12 @@ def partial_path(result) -> Path:
     """Where an interrupted run keeps its draws: ``posterior.nc`` -> ``posterior.partial.nc``."""
     result = Path(result)
     return result.with_name(f"{result.stem}.partial{result.suffix}")
+
+
+def partial_report_dir(result) -> Path:
+    """Where the report of a partial result goes (``partial/`` beside the result), so
+    that it never replaces the complete result's report."""
+    return Path(result).parent / "partial"
 
 
 def marker_path(result) -> Path:
