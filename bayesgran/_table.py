@@ -54,7 +54,7 @@ from .errors import MAX_LISTED, DataError, DataProblems, Problem, SceneError
 
 __all__ = ["CleaningPolicy", "CleaningRecord", "DataProblems", "MAX_LISTED", "Problem",
            "ProblemLog", "Row", "Schema", "Table", "cell_number", "cleaning_policy",
-           "freeze", "line_span", "parse_number", "unit_of"]
+           "freeze", "line_span", "parse_number", "shown", "shown_names", "unit_of"]
 
 IGNORE = "ignore"
 
@@ -207,7 +207,8 @@ def cell_number(log: ProblemLog, text: str, label: str | None, line: int | None,
     elif value is None:
         hint = (f" (a decimal comma? write {text.replace(',', '.')})"
                 if parse_number(text.replace(",", ".")) is not None else "")
-        log.add((f"{label} {text!r} is not a number" if label else f"{text!r} is not a number")
+        quoted = repr(shown(text))
+        log.add((f"{label} {quoted} is not a number" if label else f"{quoted} is not a number")
                 + hint, line, column)
     return math.nan if value is None else value
 
@@ -222,6 +223,36 @@ def line_span(lines: list[int]) -> str:
     if lines[-1] - lines[0] == len(lines) - 1:
         return f"lines {lines[0]}-{lines[-1]}"
     return f"lines {', '.join(map(str, lines))}"
+
+
+SHOWN_CHARS = 40
+"""Longest text of a file that a message quotes; longer text is cut (``...``)."""
+SHOWN_NAMES = 12
+"""Most column names a message lists."""
+
+
+def shown(text: str) -> str:
+    """Text of a file as a message quotes it: non-printable characters as ``?``, cut to
+    :data:`SHOWN_CHARS` characters."""
+    text = "".join(c if c.isprintable() else "?" for c in text)
+    return text if len(text) <= SHOWN_CHARS else text[:SHOWN_CHARS - 3] + "..."
+
+
+def shown_names(names) -> str:
+    """A header's column names as a message lists them (:func:`shown`, at most
+    :data:`SHOWN_NAMES`)."""
+    listed = [shown(n) for n in names[:SHOWN_NAMES]]
+    more = len(names) - SHOWN_NAMES
+    return ", ".join(listed) + (f" and {more} more" if more > 0 else "")
+
+
+def _one_column(names: list[str]) -> str:
+    """Why a header of one column is refused; its text is not quoted."""
+    for sep, name in ((";", "semicolon"), ("\t", "tab")):
+        if any(sep in n for n in names):
+            return (f"the header holds {name}s: the file is {name}-separated; bayesgran "
+                    "reads comma-separated files (save as CSV with commas, decimal points)")
+    return "the header has 1 column; every table has at least 2, separated by commas"
 
 
 def _norm(name: str) -> str:
@@ -269,6 +300,8 @@ class Table:
             self.add("no header row: the file holds only comment lines")
             self.check()
         self.header_line, names = found[head]
+        if len(names) < 2:  # not a table: its line is not quoted (it may be any file)
+            self.log.fail(_one_column(names), self.header_line)
         data = found[head + 1:]
         self._constants(constants or {})
         self.names, self.keys = self._resolve(names, data, columns or {})
@@ -340,9 +373,9 @@ class Table:
                 self.fixed[target.lower()] = _Fixed(value, line, label)
         labels = [label for label in metadata if _norm(label) not in seen]
         if labels:
-            shown = ", ".join(repr(cells[0]) for _, cells in found[:head]) or "none"
+            before = ", ".join(repr(shown(cells[0])) for _, cells in found[:head]) or "none"
             self.add(f"metadata maps {', '.join(map(repr, labels))}, which label no line "
-                     f"before the header (labels found: {shown})")
+                     f"before the header (labels found: {before})")
         return head
 
     def _constants(self, constants) -> None:
@@ -386,7 +419,7 @@ class Table:
         missing = [lab for lab in columns if _norm(lab) not in {_norm(n) for n in names}]
         if missing:
             self.add(f"columns maps {', '.join(map(repr, missing))}, which name no column "
-                     f"of this file (columns found: {', '.join(names)})", line)
+                     f"of this file (columns found: {shown_names(names)})", line)
         self._check_keys(names, keys)
         return list(names), keys
 
@@ -461,7 +494,7 @@ class Table:
                 return key
         columns = self.schema.columns
         self.add(f"missing required column {' or '.join(columns[k] for k in alternatives)} "
-                 f"(columns found: {', '.join(self.names)})", self.header_line,
+                 f"(columns found: {shown_names(self.names)})", self.header_line,
                  columns[alternatives[0]])
         return None
 

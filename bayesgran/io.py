@@ -58,7 +58,7 @@ from typing import NamedTuple
 import numpy as np
 
 from bayesgran._csv import atomic_open, finite_vector, format_value, meta_value, parse_number
-from bayesgran._table import ProblemLog, Row, Schema, Table, cell_number
+from bayesgran._table import ProblemLog, Row, Schema, Table, cell_number, shown_names
 from bayesgran.errors import DataError
 
 __all__ = ["SIEVING_LOSS_PCT", "SieveCurve", "SieveData", "read_sieve_csv", "sieve_curve",
@@ -378,7 +378,7 @@ def write_sieve_csv(data: SieveData | Sequence[SieveCurve], path: str | os.PathL
 def _parse_header(table: Table) -> tuple[_Context, _Columns]:
     """The layout of the columns; every header problem raised at once."""
     line, keys = table.header_line, list(table.index)
-    found = ", ".join(table.names)
+    found = shown_names(table.names)
     sizes = [key for key in keys if key in _SIZE_SCALE]
     if "size" in keys:
         table.add("the size column must name its unit: call it size_mm (millimetres), "
@@ -404,10 +404,6 @@ def _layout_hint(names: list[str]) -> str:
     if names and all(parse_number(n) is not None for n in names if n):
         return ("; the first line holds numbers: the file has no header row; add one "
                 "(e.g. size_mm,passing_pct) or map the columns in [data.format.sieve]")
-    for sep, name in ((";", "semicolon"), ("\t", "tab")):
-        if any(sep in n for n in names):
-            return (f"; the header holds {name}s: the file is {name}-separated; bayesgran "
-                    "reads comma-separated files (save as CSV with commas, decimal points)")
     return "; name the lab's columns in [data.format.sieve] columns"
 
 

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._csv import atomic_open, finite_vector, format_value, meta_value
-from ._table import ProblemLog, Row, Schema, Table
+from ._table import ProblemLog, Row, Schema, Table, shown_names
 from .errors import DataError
 from .strength.weibull import jaeger_stress
 
@@ -168,7 +168,7 @@ def read_crushing_csv(path: str | os.PathLike) -> CrushingTests:
     missing = [_CANONICAL[key] for key in _REQUIRED if not table.has(key)]
     if missing:
         table.log.fail(f"missing required column(s) {', '.join(missing)} (columns found: "
-                       f"{', '.join(table.names)})", table.header_line)
+                       f"{shown_names(table.names)})", table.header_line)
     meta = table.others()
     sizes, forces, flags, contacts, labels, meta_rows = [], [], [], [], [], []
     for row in table.rows:

@@ -431,14 +431,16 @@ def test_cumulative_retained_and_metres_are_read(tmp_path):
 
 
 @pytest.mark.parametrize("text, words", [
-    ("0.3,10\n0.6,30\n1.18,100\n", ("no header row", "size_mm,passing_pct")),
+    ("0.3,10\n0.6,30\n1.18,100\n", ("expected exactly one size column", "no header row",
+                                     "size_mm,passing_pct")),
     ("size_mm;passing_pct\n0.3;10\n0.6;30\n1.18;100\n", ("semicolon-separated",
                                                          "save as CSV with commas")),
     ("size_mm\tpassing_pct\n0.3\t10\n0.6\t30\n1.18\t100\n", ("tab-separated",)),
-    ("Sieve,Passing\n0.3,10\n0.6,30\n1.18,100\n", ("[data.format.sieve] columns",)),
+    ("Sieve,Passing\n0.3,10\n0.6,30\n1.18,100\n", ("expected exactly one size column",
+                                                    "[data.format.sieve] columns")),
 ])
 def test_layouts_that_are_not_read_say_what_to_write(tmp_path, text, words):
-    refuse(tmp_path, text, "expected exactly one size column", *words, line=1)
+    refuse(tmp_path, text, *words, line=1)
 
 
 def test_decimal_comma_says_what_to_write(tmp_path):

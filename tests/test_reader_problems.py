@@ -281,3 +281,36 @@ def test_a_quoted_comment_line_is_a_comment_for_every_reader(tmp_path):
                  "0.6,30", "1.18,100")
     assert read_sieve_csv(path).header == ("sieved by A, checked by B",)
     np.testing.assert_allclose(read_sieve_csv(path)[0].passing, [0.1, 0.3, 1.0])
+
+
+# --- what a refusal quotes of a file (issue 16, hole 10) -------------------------------------
+
+from bayesgran.io_oedometer import read_oedometer_csv  # noqa: E402
+from bayesgran.io_triaxial import read_isotropic_csv, read_triaxial_csv  # noqa: E402
+
+READERS = [read_sieve_csv, read_crushing_csv, read_triaxial_csv, read_isotropic_csv,
+           read_oedometer_csv]
+
+
+@pytest.mark.parametrize("reader", READERS, ids=lambda r: r.__name__)
+def test_a_file_that_is_not_a_table_is_refused_without_quoting_it(tmp_path, reader):
+    """A scene naming a system file as data printed its first line ("columns found:
+    root:x:0:0:root:/root:/bin/bash")."""
+    path = write(tmp_path, "root:x:0:0:root:/root:/bin/bash",
+                 "daemon:x:1:1:daemon:/usr/sbin:/usr/sbin/nologin", name="passwd")
+    err = problems(reader, path)
+    assert places(err) == [(1, None)]
+    assert [p.rule for p in err.problems] == [
+        "the header has 1 column; every table has at least 2, separated by commas"]
+
+
+def test_quoted_header_names_and_cells_are_cut_and_listed_at_most_twelve(tmp_path):
+    names = [f"{'x' * 60}{i}" for i in range(15)]
+    err = problems(read_crushing_csv, write(tmp_path, ",".join(names), ",".join("1" * 15)))
+    text = str(err)
+    assert "x" * 37 + "..." in text and "x" * 41 not in text and "and 3 more" in text
+    assert text.count("...") == 12
+    path = write(tmp_path, "size_mm,force_N,broken", f"1.0,{'y' * 100},1")
+    text = str(problems(read_crushing_csv, path))
+    assert "'" + "y" * 37 + "...'" in text and "y" * 41 not in text
+    assert _table.shown("a\x00b") == "a?b"
