@@ -12,6 +12,7 @@ reader keywords, which mirror a scene's TOML table (one per data block)::
     metadata = { "initial void ratio (at the start of the shear)" = "e_shear" }
     constants = { drainage = "drained" }
     cleaning = { merge_repeated = true, backward_tolerance = 0.002 }
+    limits = { q_kPa = [-2e6, 2e6] }   # a plausible range widened (kPa)
 
 * ``header_line``: the lines before it (after any ``#`` comment lines) are metadata
   lines ``label,value`` (trailing empty cells allowed, as Excel leaves them); a line
@@ -32,6 +33,11 @@ reader keywords, which mirror a scene's TOML table (one per data block)::
 * ``sheet``: for a workbook (``.xlsx``, ``.xlsm``; read with openpyxl, stored values of
   formulas), the sheet's name or 1-based position; a single-sheet workbook needs none.
   Line numbers are then the sheet's row numbers.
+* ``limits``: canonical column (or derived quantity) -> ``[lo, hi]``, replacing the
+  reader's plausible range of it (in the unit the name carries). Every physical column
+  has one (:attr:`Schema.limits`: magnitudes no laboratory measures, such as q = 1e300
+  kPa or a 1e308 N crushing force, and the unit slips they reveal); a value outside is
+  refused with the range and this key named.
 
 Every problem of a file is collected and raised as one :class:`DataProblems` (a
 :class:`bayesgran.errors.DataError`) listing them by line and column, in the file's own
@@ -162,6 +168,17 @@ class Schema:
         Key of an unknown column -> text appended to its refusal.
     others : bool
         Other columns are kept (the reader reads them as metadata) instead of refused.
+    block : str
+        The scene's ``[data.format.<block>]`` of this reader (named in messages).
+    limits : mapping
+        Key -> ``(lo, hi)``: the plausible range of a quantity, in the unit its key
+        names (a file's unit), bounds included; a value outside is refused unless the
+        layout's ``limits`` widens the range. Keys that are not columns (a derived
+        quantity such as the Jaeger stress) are named in messages as ``derived`` gives.
+    derived : mapping
+        Key -> display name of the derived quantities in ``limits``.
+    range_hint : callable, optional
+        ``(key, above)`` -> text appended to an out-of-range refusal (a likely unit slip).
     """
 
     columns: Mapping[str, str]
@@ -169,6 +186,14 @@ class Schema:
     stems: tuple = ()
     hint: Callable[[str], str] = field(default=lambda key: "")
     others: bool = False
+    block: str = ""
+    limits: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    derived: Mapping[str, str] = field(default_factory=dict)
+    range_hint: Callable[[str, bool], str] = field(default=lambda key, above: "")
+
+    def name(self, key: str) -> str:
+        """The canonical spelling of a key (a column's or a derived quantity's)."""
+        return self.columns.get(key) or self.derived.get(key, key)
 
 
 class _Fixed(NamedTuple):
@@ -213,9 +238,15 @@ def cell_number(log: ProblemLog, text: str, label: str | None, line: int | None,
     return math.nan if value is None else value
 
 
+_UNITS = {"pct": " %", "kpa": " kPa", "mpa": " MPa", "mm": " mm", "um": " um", "m": " m",
+          "n": " N", "g": " g"}
+
+
 def unit_of(key: str) -> str:
-    """Unit a canonical key carries, for messages (``%``, ``kPa``, or empty)."""
-    return {"_pct": " %", "_kpa": " kPa"}.get(key[-4:], "")
+    """Unit a canonical key carries, for messages (`` %``, `` kPa``, `` mm``, ... or
+    empty), from its suffix."""
+    stem, _, suffix = key.rpartition("_")
+    return _UNITS.get(suffix, "") if stem else ""
 
 
 def line_span(lines: list[int]) -> str:
@@ -271,7 +302,8 @@ class Table:
                  metadata: Mapping[str, str] | None = None,
                  constants: Mapping[str, str | float] | None = None,
                  cleaning: CleaningPolicy | Mapping | None = None,
-                 sheet: str | int | None = None):
+                 sheet: str | int | None = None,
+                 limits: Mapping[str, object] | None = None):
         self.path, self.schema = os.fspath(path), schema
         self.policy = (cleaning if isinstance(cleaning, CleaningPolicy)
                        else cleaning_policy(cleaning or {}))
@@ -304,6 +336,7 @@ class Table:
             self.log.fail(_one_column(names), self.header_line)
         data = found[head + 1:]
         self._constants(constants or {})
+        self.limits = self._limits(limits or {})
         self.names, self.keys = self._resolve(names, data, columns or {})
         self.check()
         self.index = {key: i for i, key in enumerate(self.keys) if key}
@@ -390,6 +423,45 @@ class Table:
             else:
                 text = value if isinstance(value, str) else repr(value)
                 self.fixed[key] = _Fixed(text, None, f"constants.{name}")
+
+    def _limits(self, given: Mapping[str, object]) -> dict[str, tuple[float, float]]:
+        """The schema's plausible ranges, widened (or narrowed) by the layout's."""
+        limits = dict(self.schema.limits)
+        for name, bounds in given.items():
+            key = name.lower()
+            if key not in self.schema.limits:
+                self.add(f"limits names {name!r}, which has no plausible range; ranges: "
+                         f"{', '.join(self.schema.name(k) for k in self.schema.limits)}",
+                         column=name)
+                continue
+            pair = list(bounds) if isinstance(bounds, (list, tuple)) else []
+            numbers = [float(b) for b in pair if isinstance(b, (int, float))
+                       and not isinstance(b, bool)]
+            if len(pair) != 2 or len(numbers) != 2 or not all(map(math.isfinite, numbers)) \
+                    or numbers[0] >= numbers[1]:
+                self.add(f"limits.{name} must be [lo, hi], two finite numbers with lo < hi "
+                         f"(got {bounds!r})", column=name)
+                continue
+            limits[key] = (numbers[0], numbers[1])
+        return limits
+
+    def plausible(self, value: float, key: str, text: str, line: int | None,
+                  label: str) -> bool:
+        """Whether ``value`` (file units; the cell's ``text``) lies in the plausible range
+        of ``key``; if not, a problem naming the range and how to widen it."""
+        bounds = self.limits.get(key)
+        if bounds is None or not math.isfinite(value) or bounds[0] <= value <= bounds[1]:
+            return True
+        if value <= 0 <= bounds[0]:  # a positive quantity's sign is the reader's own rule
+            return True
+        lo, hi = bounds
+        unit, name = unit_of(key), self.schema.name(key)
+        self.add(f"{label} {shown(text)}{unit} lies outside the plausible range "
+                 f"{lo:g} to {hi:g}{unit}{self.schema.range_hint(key, value > hi)}; if it is "
+                 f"right, widen the range: limits = {{ {name} = [lo, hi] }} in "
+                 f"[data.format.{self.schema.block}]", line,
+                 self.label(key) if key in self.schema.columns else None)
+        return False
 
     def _field_list(self) -> str:
         return ", ".join(sorted(self.schema.columns[k] for k in self.schema.fields))
@@ -504,8 +576,10 @@ class Table:
         names that option."""
         hint = ("; set cleaning skip_blank_rows = true to drop rows with an empty "
                 "measurement" if channel else "")
-        return cell_number(self.log, row.cells[key], label, self.line_of(key, row.line),
-                           self.label(key), hint)
+        line = self.line_of(key, row.line)
+        value = cell_number(self.log, row.cells[key], label, line, self.label(key), hint)
+        self.plausible(value, key, row.cells[key], line, label)
+        return value
 
     def groups(self) -> list[tuple[str, list[Row]]]:
         """Rows by test, in file order (one test named :attr:`default_name` without a

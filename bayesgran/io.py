@@ -12,7 +12,11 @@ then a header row, then one row per sieve::
 
 Column names are case-insensitive and stripped of whitespace.
 
-* size: ``size_mm`` (mm), ``size_um`` (micrometres) or ``size_m`` (metres).
+* size: ``size_mm`` (mm), ``size_um`` (micrometres) or ``size_m`` (metres), from 0.1
+  um (the finest size laser diffraction reports) to 1000 mm (field screens for rockfill
+  and ballast; standard sieves stop at 125 mm): a size outside names the unit slip it
+  suggests (micrometres under ``size_mm``, millimetres under ``size_um``); the layout's
+  ``limits`` (e.g. ``limits = { size_mm = [1e-4, 2000] }``) widens the range.
 * value, exactly one of ``passing_pct`` (percent passing, 0-100), ``passing``
   (fraction passing, 0-1), ``cumulative_retained_pct`` (percent retained on and above
   each sieve, 100 - passing), ``retained_pct`` (percent retained on each sieve) or
@@ -35,12 +39,11 @@ are raised together as one :class:`bayesgran.errors.DataProblems` (a
 
 Which checks depend on which: a header problem (no size or value column) stops the
 reading, as the rows cannot be read without one. Each row is checked on its own
-(numbers, sample name, pan placement, size > 0, amounts >= 0); a row without a
-sample name belongs to no curve. Within a curve, sizes are checked for duplicates,
-and values for their range and for passing decreasing with size, on the rows whose
-cells are readable (the first row of a repeated size stands for it). The checks
-that need the whole curve (at least 3 sieves, sizes above 1000 mm, one
-pan row and the sum of the retained amounts, ``total_mass_g``) are made only on a
+(numbers, sample name, pan placement, size > 0 and in its plausible range, amounts
+>= 0); a row without a sample name belongs to no curve. Within a curve, sizes are
+checked for duplicates, and values for their range and for passing decreasing with
+size, on the rows whose cells are readable (the first row of a repeated size stands
+for it). The checks that need the whole curve (at least 3 sieves, one pan row and the sum of the retained amounts, ``total_mass_g``) are made only on a
 curve whose every row passed its own checks and whose sizes are distinct, and only
 if every row names its sample (an unnamed row may belong to any curve).
 """
@@ -72,9 +75,24 @@ _VALUE_COLUMNS = {  # name: (label in messages, unit suffix)
 _RETAINED = ("retained_pct", "mass_g")
 _CUMULATIVE = "cumulative_retained_pct"
 _RESERVED = frozenset({"sample", "size", *_SIZE_SCALE, *_VALUE_COLUMNS})
-_MAX_SIEVE_MM = 1000.0  # largest screen aperture accepted in a size_mm column
+_SIZE_LIMITS_MM = (1e-4, 1000.0)  # 0.1 um (laser diffraction) to 1 m (field screens)
+
+
+def _size_hint(key: str, above: bool) -> str:
+    """The unit slip an implausible sieve size suggests, and what to write."""
+    other = {("size_mm", True): "micrometres", ("size_um", False): "millimetres",
+             ("size_m", True): "millimetres"}.get((key, above))
+    if other is None:
+        return ""
+    return (f" (if the sizes are {other}, rename the column to "
+            f"size_{'um' if other == 'micrometres' else 'mm'} or map it there in "
+            "[data.format.sieve] columns)")
+
+
 _SCHEMA = Schema({key: key for key in ("sample", *_SIZE_SCALE, *_VALUE_COLUMNS)},
-                 fields=frozenset({"sample"}), others=True)
+                 fields=frozenset({"sample"}), others=True, block="sieve",
+                 limits={key: tuple(b / scale for b in _SIZE_LIMITS_MM)
+                         for key, scale in _SIZE_SCALE.items()}, range_hint=_size_hint)
 SIEVING_LOSS_PCT = {"ASTM C136": 0.3, "EN 933-1": 1.0}
 """Largest difference between the sum of the retained masses and the mass sieved
 (``total_mass_g``) that each standard allows, percent of the mass sieved."""
@@ -277,7 +295,7 @@ def read_sieve_csv(path: str | os.PathLike,
     groups: dict[str, list[_Row]] = {}
     unnamed = False  # a row without a sample name may belong to any curve
     for index, row in enumerate(table.rows):
-        parsed = _parse_row(ctx, columns, row, index, table.default_name)
+        parsed = _parse_row(ctx, columns, row, index, table)
         if parsed is None:
             unnamed = True
         else:
@@ -408,12 +426,16 @@ def _layout_hint(names: list[str]) -> str:
 
 
 def _parse_row(ctx: _Context, columns: _Columns, row: Row, index: int,
-               sample: str) -> _Row | None:
+               table: Table) -> _Row | None:
     """The row with its own checks made; None for a row without a sample name."""
     line, cells = row
+    sample = table.default_name
     size_text, value_text = cells[columns.size], cells[columns.value]
     size = 0.0 if size_text.lower() == "pan" else _SIZE_SCALE[ctx.size_column] * cell_number(
         ctx.log, size_text, None, line, ctx.name(columns.size))
+    if size > 0:
+        table.plausible(size / _SIZE_SCALE[ctx.size_column], ctx.size_column, size_text,
+                        line, "sieve size")
     value = cell_number(ctx.log, value_text, None, line, ctx.name(columns.value))
     if columns.sample is not None:
         sample = cells[columns.sample]
@@ -518,19 +540,10 @@ def _distinct_sizes(ctx: _Context, name: str, sieves: list[_Row]) -> list[_Row]:
 
 
 def _check_sieve_set(ctx: _Context, name: str, sieves: list[_Row], first: _Row) -> None:
-    """At least 3 sieves, and sizes in millimetres no larger than :data:`_MAX_SIEVE_MM`
-    (standard sieves stop at 125 mm, field screens for rockfill and ballast at ~1000 mm;
-    a larger "mm" size is a micrometre or a unit slip)."""
+    """At least 3 sieves."""
     if len(sieves) < 3:
         ctx.add_row(f"sample {name!r} has {len(sieves)} sieve size(s); at least 3 are needed",
                     first, ctx.size_column)
-        return
-    top = sieves[-1]
-    if ctx.size_column == "size_mm" and top.size > _MAX_SIEVE_MM:
-        ctx.add_row(f"sieve size {top.size_text} mm is larger than {_MAX_SIEVE_MM:g} mm, the "
-                    "largest screen in use; if the sizes are micrometres, rename the column "
-                    "to size_um (or map it there in [data.format.sieve] columns)", top,
-                    "size_mm")
 
 
 def _empty_pan(ctx: _Context, row: _Row) -> bool:

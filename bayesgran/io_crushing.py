@@ -50,7 +50,7 @@ from ._table import ProblemLog, Row, Schema, Table, shown_names
 from .errors import DataError
 from .strength.weibull import jaeger_stress
 
-__all__ = ["CrushingTests", "MIN_BROKEN", "crushing_tests", "read_crushing_csv",
+__all__ = ["CrushingTests", "LIMITS", "MIN_BROKEN", "crushing_tests", "read_crushing_csv",
            "write_crushing_csv"]
 
 MIN_BROKEN = 3
@@ -58,10 +58,30 @@ MIN_BROKEN = 3
 
 _REQUIRED = ("size_mm", "force_n", "broken")
 _RESERVED = frozenset({*_REQUIRED, "sample", "coordination"})
+LIMITS = {"size_mm": (0.01, 1000.0), "force_n": (0.0, 1e7), "jaeger_stress_mpa": (0.01, 1e4)}
+"""Plausible ranges (mm, N, MPa): particles of 10 um to 1 m; forces to 10 MN;
+and the Jaeger stress ``F / d^2`` of a broken particle from 10 kPa (pumice, chalk) to
+10 GPa (above any mineral's strength; quartz sand grains break at ~10-300 MPa). The
+stress range catches sizes written in another unit (micrometres under ``size_mm``
+give stresses 10^6 times too small)."""
+
+
+def _range_hint(key: str, above: bool) -> str:
+    if key == "size_mm" and above:
+        return " (sizes in micrometres? the size_mm column holds millimetres)"
+    if key == "jaeger_stress_mpa":
+        return (" (from force_N / size_mm^2: sizes in micrometres, or forces in kN?)"
+                if not above else " (from force_N / size_mm^2: sizes in centimetres or "
+                "metres, or forces in mN?)")
+    return ""
+
+
 _SCHEMA = Schema({"size_mm": "size_mm", "force_n": "force_N", "broken": "broken",
                   "sample": "sample", "coordination": "coordination"},
                  stems=(("size", ("size_mm",), "millimetres"),
-                        ("force", ("force_N",), "newtons")), others=True)
+                        ("force", ("force_N",), "newtons")), others=True,
+                 block="crushing", limits=LIMITS,
+                 derived={"jaeger_stress_mpa": "jaeger_stress_MPa"}, range_hint=_range_hint)
 _TRUE, _FALSE = frozenset({"true", "yes", "1"}), frozenset({"false", "no", "0"})
 _CANONICAL = {"size_mm": "size_mm", "force_n": "force_N", "broken": "broken"}
 
@@ -145,13 +165,17 @@ class CrushingTests:
         return str(self.metadata.get("material", "crushing tests"))
 
 
-def read_crushing_csv(path: str | os.PathLike) -> CrushingTests:
+def read_crushing_csv(path: str | os.PathLike, **layout) -> CrushingTests:
     """Read and validate a CSV file of single-particle crushing tests.
 
     Parameters
     ----------
     path : str or os.PathLike
         CSV file in the layout of the module docstring.
+    **layout
+        The lab's layout, as a scene's ``[data.format.crushing]`` gives it:
+        ``header_line``, ``columns``, ``metadata``, ``constants``, ``sheet``, ``limits``
+        (widened plausible ranges, :data:`LIMITS`) (:mod:`bayesgran._table`).
 
     Returns
     -------
@@ -164,7 +188,10 @@ def read_crushing_csv(path: str | os.PathLike) -> CrushingTests:
         If the file breaks a rule: every problem (module docstring), each naming the
         line, column and rule; a :class:`~bayesgran.errors.DataError`.
     """
-    table = Table(path, _SCHEMA)
+    if "cleaning" in layout:
+        raise DataError("crushing files take no cleaning policy: one row is one particle; "
+                        "drop 'cleaning' from [data.format.crushing]", path)
+    table = Table(path, _SCHEMA, **layout)
     missing = [_CANONICAL[key] for key in _REQUIRED if not table.has(key)]
     if missing:
         table.log.fail(f"missing required column(s) {', '.join(missing)} (columns found: "
@@ -175,6 +202,10 @@ def read_crushing_csv(path: str | os.PathLike) -> CrushingTests:
         sizes.append(_positive(table, row, "size_mm", "particle size", "mm"))
         forces.append(_positive(table, row, "force_n", "force", "N"))
         flags.append(_flag(table, row))
+        if flags[-1] and sizes[-1] > 0 and forces[-1] > 0:
+            stress = float(jaeger_stress(forces[-1], sizes[-1]))
+            table.plausible(stress, "jaeger_stress_mpa", f"{stress:.3g}", row.line,
+                            "Jaeger stress")
         if table.has("coordination"):
             contacts.append(_contacts(table, row))
         if table.has("sample"):

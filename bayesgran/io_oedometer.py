@@ -41,14 +41,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._table import CleaningPolicy, CleaningRecord, Row, Schema, Table, freeze, line_span
-from .io_triaxial import MIN_POINTS, STEMS
+from .io_triaxial import MIN_POINTS, STEMS, limits_of
 
 __all__ = ["OedometerTest", "oedometer_void_ratio", "read_oedometer_csv"]
 
 _COLUMNS = ("test", "e0", "sigma_v_kPa", "axial_strain", "axial_strain_pct")
 _SCHEMA = Schema({name.lower(): name for name in _COLUMNS}, frozenset({"test", "e0"}),
                  (*STEMS, ("e0", ("e0",), "dimensionless"),
-                  ("sigma_v", ("sigma_v_kPa",), "kilopascals")))
+                  ("sigma_v", ("sigma_v_kPa",), "kilopascals")), block="oedometer",
+                 limits=limits_of(name.lower() for name in _COLUMNS))
 
 
 def oedometer_void_ratio(e0, axial_strain):
@@ -117,16 +118,18 @@ def read_oedometer_csv(path: str | os.PathLike, columns: Mapping[str, str] | Non
                        constants: Mapping[str, str | float] | None = None,
                        cleaning: CleaningPolicy | Mapping | None = None,
                        header_line: int | None = None,
-                       sheet: str | int | None = None) -> list[OedometerTest]:
+                       sheet: str | int | None = None,
+                       limits: Mapping[str, object] | None = None) -> list[OedometerTest]:
     """Read and validate a CSV file of oedometer tests (layout: module docstring).
 
     Parameters
     ----------
     path : str or os.PathLike
         The file.
-    columns, metadata, constants, cleaning, header_line, sheet : optional
-        The lab's layout and the opt-in cleaning (:mod:`bayesgran._table`; ``sheet``
-        for a workbook).
+    columns, metadata, constants, cleaning, header_line, sheet, limits : optional
+        The lab's layout, the opt-in cleaning and widened plausible ranges
+        (:mod:`bayesgran._table`, :data:`bayesgran.io_triaxial.LIMITS`; ``sheet`` for a
+        workbook).
 
     Returns
     -------
@@ -139,7 +142,7 @@ def read_oedometer_csv(path: str | os.PathLike, columns: Mapping[str, str] | Non
         Listing every problem of the file (line, column, rule, in the file's units).
     """
     t = Table(path, _SCHEMA, columns=columns, metadata=metadata, constants=constants,
-              cleaning=cleaning, header_line=header_line, sheet=sheet)
+              cleaning=cleaning, header_line=header_line, sheet=sheet, limits=limits)
     strain = t.require("axial_strain", "axial_strain_pct")
     t.require("sigma_v_kpa")
     if not t.has("e0"):

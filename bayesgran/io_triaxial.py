@@ -73,8 +73,8 @@ import numpy as np
 
 from ._table import CleaningPolicy, CleaningRecord, Row, Schema, Table, freeze
 
-__all__ = ["IsotropicTest", "MIN_POINTS", "TriaxialTest", "read_isotropic_csv",
-           "read_triaxial_csv"]
+__all__ = ["IsotropicTest", "LIMITS", "MIN_POINTS", "TriaxialTest", "limits_of",
+           "read_isotropic_csv", "read_triaxial_csv"]
 
 MIN_POINTS = 3
 """Fewest points a test must hold."""
@@ -95,6 +95,24 @@ STEMS = (("axial_strain", ("axial_strain", "axial_strain_pct"), "a fraction or p
          ("e", ("e",), "dimensionless"))
 
 
+STRESS_LIMIT_KPA = 1e6
+"""Largest stress (|q|, |u|, p0, p, sigma_v) read without a widened range, kPa: 1 GPa, well
+above any soil or rockfill test (the thesis' rockfill programme reaches 69 MPa)."""
+LIMITS = {"p0_kpa": (0.0, STRESS_LIMIT_KPA), "q_kpa": (-STRESS_LIMIT_KPA, STRESS_LIMIT_KPA),
+          "u_kpa": (-STRESS_LIMIT_KPA, STRESS_LIMIT_KPA), "p_kpa": (0.0, STRESS_LIMIT_KPA),
+          "sigma_v_kpa": (0.0, STRESS_LIMIT_KPA),
+          "axial_strain_pct": (-100.0, 100.0), "eps_v_pct": (-100.0, 100.0)}
+"""Plausible ranges of the stress and percent-strain columns of the triaxial, isotropic
+and oedometer readers, in their own units (:class:`bayesgran._table.Schema`). Void
+ratios have their rule, (0, 3), and a strain above 1 in a fraction column is refused
+as a percentage."""
+
+
+def limits_of(columns) -> dict[str, tuple[float, float]]:
+    """The entries of :data:`LIMITS` for a schema's columns."""
+    return {key: LIMITS[key] for key in columns if key in LIMITS}
+
+
 def _canonical(names) -> dict[str, str]:
     return {name.lower(): name for name in names}
 
@@ -108,9 +126,11 @@ def _hint(kind: str):
 
 _TRIAXIAL = Schema(_canonical(_TRIAXIAL_COLUMNS),
                    frozenset({"test", "drainage", "p0_kpa", "e_init", "e_shear"}), STEMS,
-                   _hint("triaxial"))
+                   _hint("triaxial"), block="triaxial",
+                   limits=limits_of(_canonical(_TRIAXIAL_COLUMNS)))
 _ISOTROPIC = Schema(_canonical(_ISOTROPIC_COLUMNS), frozenset({"test", "e_init"}), STEMS,
-                    _hint("isotropic"))
+                    _hint("isotropic"), block="isotropic",
+                    limits=limits_of(_canonical(_ISOTROPIC_COLUMNS)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -208,16 +228,17 @@ def read_triaxial_csv(path: str | os.PathLike, columns: Mapping[str, str] | None
                       constants: Mapping[str, str | float] | None = None,
                       cleaning: CleaningPolicy | Mapping | None = None,
                       header_line: int | None = None,
-                      sheet: str | int | None = None) -> list[TriaxialTest]:
+                      sheet: str | int | None = None,
+                      limits: Mapping[str, object] | None = None) -> list[TriaxialTest]:
     """Read and validate a CSV file of triaxial tests (layout: module docstring).
 
     Parameters
     ----------
     path : str or os.PathLike
         The file.
-    columns, metadata, constants, cleaning, header_line, sheet : optional
-        The lab's layout and the opt-in cleaning (:mod:`bayesgran._table`; ``sheet``
-        for a workbook); by default
+    columns, metadata, constants, cleaning, header_line, sheet, limits : optional
+        The lab's layout, the opt-in cleaning and widened plausible ranges
+        (:mod:`bayesgran._table`, :data:`LIMITS`; ``sheet`` for a workbook); by default
         the canonical layout, nothing cleaned.
 
     Returns
@@ -231,7 +252,7 @@ def read_triaxial_csv(path: str | os.PathLike, columns: Mapping[str, str] | None
         Listing every problem of the file (line, column, rule, in the file's units).
     """
     t = Table(path, _TRIAXIAL, columns=columns, metadata=metadata, constants=constants,
-              cleaning=cleaning, header_line=header_line, sheet=sheet)
+              cleaning=cleaning, header_line=header_line, sheet=sheet, limits=limits)
     if t.policy.split_unloading:
         t.add("cleaning split_unloading applies to oedometer files only")
     strain = t.require("axial_strain", "axial_strain_pct")
@@ -298,7 +319,8 @@ def read_isotropic_csv(path: str | os.PathLike, columns: Mapping[str, str] | Non
                        constants: Mapping[str, str | float] | None = None,
                        cleaning: CleaningPolicy | Mapping | None = None,
                        header_line: int | None = None,
-                       sheet: str | int | None = None) -> list[IsotropicTest]:
+                       sheet: str | int | None = None,
+                       limits: Mapping[str, object] | None = None) -> list[IsotropicTest]:
     """Read and validate a CSV file of isotropic compression tests (``e``, ``p_kPa``,
     optional ``e_init`` and ``test``; keywords as :func:`read_triaxial_csv`).
 
@@ -313,7 +335,7 @@ def read_isotropic_csv(path: str | os.PathLike, columns: Mapping[str, str] | Non
         Listing every problem of the file (line, column, rule).
     """
     t = Table(path, _ISOTROPIC, columns=columns, metadata=metadata, constants=constants,
-              cleaning=cleaning, header_line=header_line, sheet=sheet)
+              cleaning=cleaning, header_line=header_line, sheet=sheet, limits=limits)
     if t.policy != CleaningPolicy(skip_blank_rows=t.policy.skip_blank_rows):
         t.add("of the cleaning rules only skip_blank_rows applies to isotropic files")
     t.require("e")

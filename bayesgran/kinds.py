@@ -18,7 +18,7 @@ def load_data(scene):
     scenes; ``[data] samples`` selects curves)."""
     if scene.kind == "weibull":
         from .io_crushing import read_crushing_csv
-        return read_crushing_csv(scene.data_path)
+        return read_crushing_csv(scene.data_path, **_layout(scene, "crushing"))
     if scene.kind in ("triaxial", "joint_triaxial_psd"):
         tests, iso, oed = _triaxial_data(scene)
         if scene.kind == "triaxial":

@@ -86,6 +86,7 @@ files as delivered::
     metadata = { "void ratio at start of shear" = "e_shear" }
     constants = { drainage = "drained" }
     cleaning = { merge_repeated = true, backward_tolerance = 0.002 }  # file units
+    limits = { q_kPa = [-2e6, 2e6] }             # widen a plausible range (file units)
 
     [triaxial]
     free = ["G0", "lam", "M", "N", "e_cs_ref", "m", "d0", "n", "H0"]
@@ -547,7 +548,8 @@ def _kind(raw: dict, path: Path) -> str:
         if kind not in _TRIAXIAL_KINDS and key in data:
             raise SceneError(f"{key} is a key of triaxial scenes", path, f"data.{key}")
     blocks = ({"sieve"} if kind in ("psd", "markov", "joint_triaxial_psd") else set()) | (
-        set(_FORMAT_BLOCKS) - {"sieve"} if kind in _TRIAXIAL_KINDS else set())
+        {"triaxial", "isotropic", "oedometer"} if kind in _TRIAXIAL_KINDS else set()) | (
+        {"crushing"} if kind == "weibull" else set())
     for block in data.get("format", {}) if isinstance(data.get("format"), dict) else ():
         if block in _FORMAT_BLOCKS and block not in blocks:
             raise SceneError(f"[data.format.{block}] does not apply to a '{kind}' scene; it "
@@ -791,11 +793,25 @@ def _check_units(raw: dict, path: Path) -> None:
         _column_unit(column, "kPa", path, "markov.stress_column")
 
 
-_FORMAT_BLOCKS = ("triaxial", "isotropic", "oedometer", "sieve")
+_FORMAT_BLOCKS = ("triaxial", "isotropic", "oedometer", "sieve", "crushing")
 """The data blocks whose lab layout ``[data.format.<block>]`` describes (``sieve``: the
-sieve curves of a PSD or markov scene, and a joint scene's ``psd`` file)."""
+sieve curves of a PSD or markov scene, and a joint scene's ``psd`` file; ``crushing``:
+a weibull scene's crushing tests)."""
 _FORMAT_KEYS = {"header_line": int, "columns": dict, "metadata": dict, "constants": dict,
-                "sieving_loss_pct": float, "cleaning": dict, "sheet": (str, int)}
+                "sieving_loss_pct": float, "cleaning": dict, "sheet": (str, int),
+                "limits": dict}
+
+
+def _check_limits(limits: dict, path: Path, key: str) -> None:
+    """``limits = { q_kPa = [lo, hi], ... }``: two finite numbers, lo < hi (which names
+    have a range is the reader's to say)."""
+    for name, bounds in limits.items():
+        ok = (isinstance(bounds, list) and len(bounds) == 2
+              and all(isinstance(b, (int, float)) and not isinstance(b, bool)
+                      and math.isfinite(b) for b in bounds) and bounds[0] < bounds[1])
+        if not ok:
+            raise SceneError(f"a plausible range is [lo, hi], two finite numbers with "
+                             f"lo < hi (got {bounds!r})", path, f"{key}.{name}")
 
 
 def _data_formats(data: dict, path: Path) -> dict | None:
@@ -805,7 +821,8 @@ def _data_formats(data: dict, path: Path) -> dict | None:
     ``label,value`` lines above it are metadata), ``columns`` (lab column -> canonical
     name, or "ignore"), ``metadata`` (label of a metadata line -> canonical field),
     ``constants`` (canonical field -> value the files do not carry, e.g. drainage) and
-    ``cleaning`` (the opt-in rules of :class:`bayesgran._table.CleaningPolicy`) and, for
+    ``cleaning`` (the opt-in rules of :class:`bayesgran._table.CleaningPolicy`),
+    ``limits`` (canonical column -> ``[lo, hi]``, a widened plausible range) and, for
     workbooks, ``sheet`` (name or 1-based position).
     Returns block -> reader keyword arguments (``cleaning`` as a policy object).
     """
@@ -836,6 +853,8 @@ def _data_formats(data: dict, path: Path) -> dict | None:
                 raise SceneError("sieving_loss_pct (percent of the mass sieved, in (0, 5]: "
                                  "0.3 ASTM C136, 1.0 EN 933-1) belongs to [data.format.sieve]",
                                  path, f"{key}.{name}")
+            if name == "limits":
+                _check_limits(value, path, f"{key}.{name}")
             if name in ("columns", "metadata"):
                 bad = [k for k, v in value.items() if not isinstance(v, str)]
                 if bad:

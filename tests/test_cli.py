@@ -51,8 +51,8 @@ BAD_CSV = [
     ("masses vs total_mass_g",
      HEAD + "size_mm,mass_g,total_mass_g\npan,10,500\n0.1,100,500\n0.2,200,500\n"
      "0.4,100,500\n", 3, "total_mass_g", "total_mass_g is 500 g"),
-    ("micrometres in size_mm", HEAD + "size_mm,passing_pct\n600,10\n1180,40\n2360,100\n", 5,
-     "size_mm", "larger than 1000 mm"),
+    ("micrometres in size_mm", HEAD + "size_mm,passing_pct\n600,10\n850,40\n2360,100\n", 5,
+     "size_mm", "lies outside the plausible range 0.0001 to 1000 mm"),
     ("several samples, error in the second",
      HEAD + "sample,size_mm,passing_pct\nA,0.1,10\nA,0.2,20\nA,0.4,100\n"
      "B,0.1,10\nB,0.2,20\nB,0.4,100\nB,0.8,99\n", 9, "passing_pct", "must not decrease"),
@@ -368,3 +368,72 @@ def test_argument_errors_are_one_line(capsys, argv, fragment):
     err = captured.err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("bayesgran: error: ") and fragment in err[0]
     assert err[0].endswith("-h)") and captured.out == ""
+
+
+# --- magnitudes nobody measures (issue 16, holes 4 and 5) -------------------------------------
+
+def _crushing_scene(tmp_path, rows, fmt=""):
+    (tmp_path / "crush.csv").write_text("size_mm,force_N,broken\n" + rows, encoding="utf-8")
+    scene = tmp_path / "scene.toml"
+    scene.write_text('[scene]\nkind = "weibull"\n[data]\npath = "crush.csv"\n'
+                     f'{fmt}[strength]\nd0_mm = 1.5\n', encoding="utf-8")
+    return scene
+
+
+def _triaxial_scene(tmp_path, q, fmt=""):
+    rows = "".join(f"D100,drained,100,0.65,{e:.2f},{v},{-e / 10:.4f}\n"
+                   for e, v in ((0.01, 50), (0.02, q), (0.03, 120), (0.04, 130)))
+    (tmp_path / "tx.csv").write_text("test,drainage,p0_kPa,e_init,axial_strain,q_kPa,eps_v\n"
+                                     + rows, encoding="utf-8")
+    scene = tmp_path / "scene.toml"
+    scene.write_text('[scene]\nkind = "triaxial"\n[data]\npath = "tx.csv"\n'
+                     f'{fmt}[triaxial]\nfree = ["M"]\nfixed = {{ G0 = 1500.0, mu = 0.2, '
+                     'lam = 0.06, N = 1.2, e_cs_ref = 0.7, a = 1.0, b = 5408.0, m = 0.5, '
+                     'd0 = 1.0, n = 1.0, H0 = 0.2 }\n', encoding="utf-8")
+    return scene
+
+
+_GOOD_CRUSH = "1.5,40,true\n1.6,45,true\n1.4,30,true\n"
+
+
+@pytest.mark.parametrize("make, fragment", [
+    (lambda tmp: _crushing_scene(tmp, "1.5,1e308,true\n" + _GOOD_CRUSH),
+     "line 2, column 'force_N': force 1e308 N lies outside the plausible range 0 to 1e+07 N"),
+    (lambda tmp: _crushing_scene(tmp, "600,40,true\n900,45,true\n700,30,true\n"),
+     "line 2: Jaeger stress 0.000111 MPa lies outside the plausible range 0.01 to 10000 MPa (from "
+     "force_N / size_mm^2: sizes in micrometres"),
+    (lambda tmp: _triaxial_scene(tmp, "1e300"),
+     "line 3, column 'q_kPa': deviator stress 1e300 kPa lies outside the plausible range "
+     "-1e+06 to 1e+06 kPa"),
+], ids=["crushing force 1e308 N", "crushing sizes in um under size_mm", "q 1e300 kPa"])
+def test_a_magnitude_nobody_measures_is_refused_with_its_range(tmp_path, capsys, make,
+                                                               fragment):
+    """A 1e308 N force ran to a degenerate posterior and a crashing report; a q of
+    1e300 kPa passed validate and the run made no draw in 7 minutes; crushing sizes in
+    micrometres under size_mm were accepted."""
+    scene = make(tmp_path)
+    before = snapshot(tmp_path)
+    for command in (["validate", str(scene)], ["run", str(scene), "--out", "out"]):
+        assert main(command) == 2
+        err = capsys.readouterr().err
+        message = err.splitlines()[0]
+        assert fragment in message and "if it is right, widen the range: limits = {" in message
+        assert created(tmp_path, before) == set()
+
+
+def test_a_widened_range_is_a_scene_key(tmp_path, capsys):
+    scene = _triaxial_scene(tmp_path, "1.5e6", "[data.format.triaxial]\n"
+                            "limits = { q_kPa = [-2e6, 2e6] }\n")
+    assert main(["validate", str(scene)]) == 0
+    capsys.readouterr()
+    scene = _crushing_scene(tmp_path, "1500,40,true\n1600,45,true\n1400,30,true\n",
+                            "[data.format.crushing]\nlimits = { size_mm = [0.01, 2000], "
+                            "jaeger_stress_MPa = [1e-6, 1e4] }\n")  # 1.5 m rock blocks
+    assert main(["validate", str(scene)]) == 0
+    capsys.readouterr()
+    scene = _crushing_scene(tmp_path, _GOOD_CRUSH, "[data.format.crushing]\n"
+                            "limits = { force_N = [1, 0] }\n")
+    assert main(["validate", str(scene)]) == 2
+    message = one_error_line(capsys.readouterr().err)
+    assert "key 'data.format.crushing.limits.force_N'" in message
+    assert "two finite numbers with lo < hi (got [1, 0])" in message

@@ -270,8 +270,30 @@ def test_rule8_pan_required(tmp_path):
 # --- rule 9: unit sanity ------------------------------------------------------------------------
 
 def test_rule9_mm_column_larger_than_1000(tmp_path):
-    refuse(tmp_path, "size_mm,passing_pct\n75,1\n150,50\n1180,100\n", "larger than 1000 mm",
-           "rename the column to size_um", line=4, column="size_mm")
+    refuse(tmp_path, "size_mm,passing_pct\n75,1\n150,50\n1180,100\n",
+           "sieve size 1180 mm lies outside the plausible range 0.0001 to 1000 mm",
+           "rename the column to size_um", "limits = { size_mm = [lo, hi] }",
+           line=4, column="size_mm")
+
+
+def test_rule9_millimetres_in_a_micrometre_column(tmp_path):
+    """Issue 16, hole 5: mm values under size_um ran to a result with 6.3e-5 mm sieves."""
+    err = refuse(tmp_path, "size_um,passing_pct\n0.063,10\n0.6,30\n2,100\n",
+                 "sieve size 0.063 um lies outside the plausible range 0.1 to 1e+06 um",
+                 "if the sizes are millimetres, rename the column to size_mm",
+                 "in [data.format.sieve]", line=2, column="size_um")
+    assert len(err.problems) == 1
+
+
+def test_rule9_a_widened_size_range_accepts_the_file(tmp_path):
+    path = write(tmp_path, "size_mm,passing_pct\n75,1\n150,50\n1180,100\n")
+    curve = read_sieve_csv(path, limits={"size_mm": [1e-4, 2000]})[0]
+    assert curve.dmax_mm == 1180
+    with pytest.raises(DataError, match="limits names 'size', which has no plausible range; "
+                                        "ranges: size_mm, size_um, size_m"):
+        read_sieve_csv(path, limits={"size": [0, 1]})
+    with pytest.raises(DataError, match=r"limits.size_mm must be \[lo, hi\]"):
+        read_sieve_csv(path, limits={"size_mm": [2000, 1]})
 
 
 @pytest.mark.parametrize("sizes", [(20, 25, 63, 90, 125), (75, 150, 300, 600, 1000),
