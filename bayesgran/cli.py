@@ -43,27 +43,39 @@ def _load(scene_path):
     return scene, load_data(scene)
 
 
-def _check_model(scene, curves):
-    """Build the PyMC model once, so every data/scene error shows before sampling."""
+def _check_model(scene, curves, specs=None) -> list:
+    """Build the PyMC model(s) once, so every data/scene error shows before sampling;
+    the models (the scene's and those it compares with, or those of ``specs``)."""
     from .inference.calibrate import build_model
     from .inference.evolution import build_series_model
 
     try:
         if scene.kind != "psd":
             from .kinds import check_model
-            check_model(scene, curves)
-            return
+            return [check_model(scene, curves)]
         if scene.indices is not None:
             from .inference.derived import check_index_spec
             check_index_spec(curves, scene.indices)
         if scene.evolution is not None:
-            build_series_model(curves, scene.evolution, scene.spec, str(scene.data_path))
-            return
-        for spec in _compared_specs(scene):
+            model, _ = build_series_model(curves, scene.evolution, scene.spec,
+                                          str(scene.data_path))
+            return [model]
+        models = []
+        for spec in specs or _compared_specs(scene):
             model, _ = build_model(curves, spec, str(scene.data_path))
             _check_start(model, spec)
+            models.append(model)
+        return models
     except SceneError as exc:  # a scene key (priors.*, likelihood.kind): name the scene file
         raise SceneError(exc.rule, scene.path, exc.key) from None
+
+
+def _check_memory(scene, models, sampler, force: bool) -> int:
+    """The run's estimated peak memory; refused above the memory available unless
+    ``force`` (:mod:`bayesgran.inference.memory`)."""
+    from .inference.memory import check_memory
+
+    return check_memory(models, sampler, scene.path, force)
 
 
 def _compared_specs(scene):
@@ -122,14 +134,19 @@ def _warn_verdict(idata) -> None:
 
 
 def _cmd_validate(args):
+    from .inference.memory import available_bytes, run_bytes, size_text
+
     scene, curves = _load(args.scene)
-    _check_model(scene, curves)
+    models = _check_model(scene, curves)
     _warn_uninformed(scene, curves)
+    need, have = run_bytes(models, scene.sampler.chains, scene.sampler.draws), available_bytes()
+    memory = (f"; peak memory about {size_text(need)}"
+              + (f" of {size_text(have)} available" if have else ""))
     if scene.kind != "psd":
-        print(f"{scene.path}: valid; {scene.kind} scene on {scene.data_path}")
+        print(f"{scene.path}: valid; {scene.kind} scene on {scene.data_path}{memory}")
         return
     print(f"{scene.path}: valid; {len(curves)} curve(s) from {scene.data_path}, "
-          f"model {scene.spec.model}, likelihood {scene.spec.likelihood}")
+          f"model {scene.spec.model}, likelihood {scene.spec.likelihood}{memory}")
 
 
 def _cmd_run(args):
@@ -143,7 +160,8 @@ def _cmd_run(args):
     target = out_dir / "posterior.nc"
     if target.exists() and not args.force:
         raise ResultExistsError(f"{target} exists; pass --force to replace it")
-    _check_model(scene, curves)
+    models = _check_model(scene, curves)
+    _check_memory(scene, models, scene.sampler, args.force)
     shown = _warn_uninformed(scene, curves)
     sampler = scene.sampler if not args.quiet else _quiet(scene.sampler)
     prov = provenance(scene, argv=args.command_line)
@@ -331,7 +349,10 @@ def _cmd_compare(args):
     if scene.spec.likelihood != "dirichlet_multinomial":
         raise SceneError("model comparison needs the dirichlet_multinomial likelihood",
                          scene.path, "likelihood.kind")
-    _check_model(scene, curves)
+    from .inference.compare import compared_spec
+
+    specs = [compared_spec(scene.spec, name) for name in models]
+    _check_memory(scene, _check_model(scene, curves, specs), scene.sampler, args.force)
     sampler = scene.sampler if not args.quiet else _quiet(scene.sampler)
     with interruptible():
         try:
@@ -417,7 +438,8 @@ def _parser():
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = sub.add_parser("run", help="calibrate a scene and write posterior.nc + report.html")
     run.add_argument("scene")
-    run.add_argument("--force", action="store_true", help="replace an existing posterior.nc")
+    run.add_argument("--force", action="store_true", help="replace an existing posterior.nc; "
+                     "run even above the memory estimate")
     run.add_argument("--out", help="output folder (default: the scene's [output] dir)")
     run.add_argument("--no-report", action="store_true", help="skip report.html")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -429,6 +451,8 @@ def _parser():
     cmp_.add_argument("scene")
     cmp_.add_argument("--models", required=True, help="comma-separated, e.g. tong,fredlund")
     cmp_.add_argument("--quiet", action="store_true", help="no progress bar")
+    cmp_.add_argument("--force", action="store_true",
+                      help="run even above the memory estimate")
     cmp_.set_defaults(func=_cmd_compare)
     rep = sub.add_parser("report", help="rebuild report.html from a posterior.nc")
     rep.add_argument("posterior")

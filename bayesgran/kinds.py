@@ -121,25 +121,27 @@ def uninformed(scene, data) -> list:
         b_kPa=b_reference(ks["fixed"], ks["priors"]))
 
 
-def check_model(scene, data) -> None:
-    """Build the kind's PyMC model without sampling."""
+def check_model(scene, data):
+    """Build the kind's PyMC model without sampling; the model."""
     if scene.kind == "weibull":
         from .inference.strength import build_strength_model
-        build_strength_model(data, scene.kind_spec)
+        built = build_strength_model(data, scene.kind_spec)
     elif scene.kind == "breakage_matrix":
         from .inference.matrix import build_breakage_matrix_model
-        build_breakage_matrix_model(data[0], concentration=scene.kind_spec["concentration"])
+        built = build_breakage_matrix_model(data[0],
+                                            concentration=scene.kind_spec["concentration"])
     elif scene.kind == "triaxial":
         from .inference.triaxial import build_triaxial_model, programme
-        build_triaxial_model(programme(*data), _triaxial_spec(scene), str(scene.path))
+        built = build_triaxial_model(programme(*data), _triaxial_spec(scene), str(scene.path))
     elif scene.kind == "joint_triaxial_psd":
         from .inference.joint import build_joint_model
         from .inference.triaxial import programme
-        build_joint_model(programme(data[0], data[1]), _triaxial_spec(scene), data[2],
-                          _psd_block(scene), str(scene.psd_path))
+        built = build_joint_model(programme(data[0], data[1]), _triaxial_spec(scene), data[2],
+                                  _psd_block(scene), str(scene.psd_path))
     else:
         from .inference.markov import build_markov_model
-        build_markov_model(data, scene.kind_spec, str(scene.data_path))
+        built = build_markov_model(data, scene.kind_spec, str(scene.data_path))
+    return built[0] if isinstance(built, tuple) else built
 
 
 def calibrate(scene, data, sampler):
