@@ -164,3 +164,53 @@ def test_fixed_step_schemes_refuse_to_cross_a_drained_limit_point(scheme, n_step
         adaptive = simulate_triaxial_adaptive(LIMIT_POINT, 400.0, 0.35, 0.25, True, rtol=rtol,
                                               atol=rtol / 100)
         assert int(adaptive.status) == 2
+
+
+# --- liquefaction, a property of the model (issue 16, hole 11) -------------------------------
+
+LIQUEFYING = [c for c in CASES if c[-1] == "liquefaction" and c[2] == 50.0]
+
+
+@pytest.mark.parametrize("case", LIQUEFYING, ids=[c[0] for c in LIQUEFYING])
+def test_liquefaction_is_an_event_that_does_not_move_with_rtol(case):
+    """The loose undrained 50 kPa paths followed p -> 0: Changhe's succeeded at rtol 1e-4
+    and 1e-6 (p = 2e-10 kPa, a spurious q tail) and failed at 1e-8. Now every rtol and the
+    SciPy reference stop at p = LIQUEFIED_P_RATIO p0, at the same strain and q."""
+    name, theta, p0, e_init, drained, _, _ = case
+    floor = cm.LIQUEFIED_P_RATIO * p0
+    ref = reference_triaxial(theta, p0, e_init, AXIAL_STRAIN, drained, n_out=N_OUT)
+    assert ref.success and ref.liquefied
+    k_ref = int(np.argmax(ref.p <= floor * (1 + 1e-9)))
+    assert ref.p[-1] == pytest.approx(floor, rel=1e-9) and 0 < k_ref < N_OUT - 1
+    for rtol in (1e-4, 1e-6, 1e-8):
+        out = ad.simulate_triaxial_adaptive(theta, p0, e_init, AXIAL_STRAIN, drained,
+                                            n_out=N_OUT, rtol=rtol, atol=1e-3 * rtol,
+                                            max_steps=MAX_STEPS)
+        p, q = np.asarray(out.p), np.asarray(out.q)
+        assert int(out.status) == 0 and bool(out.liquefied), (name, rtol)
+        assert p[-1] == pytest.approx(floor, rel=1e-9)
+        assert np.all(p >= floor * (1 - 1e-9))
+        k = int(np.argmax(p <= floor * (1 + 1e-9)))
+        assert abs(k - k_ref) <= 1                      # the same output strain (0.125 %)
+        np.testing.assert_array_equal(q[k + 1:], q[-1])  # the state is held after it
+        assert abs(q[-1] - ref.q[-1]) <= 10 * rtol * abs(ref.q[-1]), (name, rtol)
+
+
+def test_paths_that_do_not_reach_the_criterion_are_unchanged():
+    """Cambria at 70 MPa falls to 2.0 % of p0 (at the end of the path) and Changhe to 47 %:
+    not liquefied."""
+    for case in CASES:
+        if case[-1] == "liquefaction" and case[2] > 50.0:
+            status, out = run_case(case[0], "adaptive")
+            assert status == 0 and not out["liquefied"]
+            assert out["p"].min() > 1.5 * cm.LIQUEFIED_P_RATIO * case[2]
+
+
+def test_the_reference_reports_a_solver_failure_instead_of_raising(monkeypatch):
+    from bayesgran.constitutive import reference
+
+    def broken(p, q, e, w_p, theta, e_s0, drained):
+        raise ValueError("array must not contain infs or NaNs")
+    monkeypatch.setattr(reference, "triaxial_rates", broken)
+    ref = reference.reference_triaxial(cm.CHANGHE_ROCKFILL, 50.0, 0.2, 0.1, True, n_out=5)
+    assert not ref.success and not ref.liquefied and np.all(np.isnan(ref.q))

@@ -217,3 +217,22 @@ def test_agreement_catches_a_sign_error():
     missing = fd.copy()
     missing[1, 0] = 0.0
     assert agreement(missing, fd, x) >= 1.0 - 1e-12
+
+
+@pytest.mark.slow
+def test_adaptive_jacfwd_of_a_liquefied_path_matches_fd():
+    """Changhe at 50 kPa loose undrained to 5 %: the path liquefies at e1 = 2.2 % and holds
+    that state. Its final q and u are the event's, whose strain moves with the parameters:
+    the derivative carries the implicit term of the located event (one Newton step outside
+    stop_gradient), and matches FD of the same scheme like the paths without an event."""
+    x, args = np.array(CH, dtype=np.float64), (50.0, 1.00, False, 0.05)
+    out = ad.simulate_triaxial_adaptive(CH, *args[:2], args[3], args[2], n_out=2,
+                                        rtol=ADAPTIVE_RTOL, atol=ADAPTIVE_ATOL,
+                                        max_steps=MAX_STEPS)
+    assert int(out.status) == 0 and bool(out.liquefied)
+    jac = np.asarray(_adaptive_jacfwd(x, *args))
+    fd = _fd(lambda z: _adaptive_jit(z, *args)[0], x)
+    assert np.all(np.isfinite(jac))
+    assert agreement(jac, fd, x) < TOL_ADAPTIVE_VS_FD
+    # without the implicit term the derivative of q would miss dq/de1 * de1_event/dtheta
+    assert np.max(np.abs(jac[0] * x)) > 1e-3 * abs(float(out.q[-1]))

@@ -12,9 +12,18 @@ Error norm: RMS over the 6 components of ``err_i / (atol s_i + rtol max(|y_i|, |
 with the scales ``s = (p0, p0, 1, 1, 1, p0)`` (as in the SciPy reference), so ``atol``
 is relative to p0 for the stresses and the plastic work and absolute for strains and e.
 
-Status: 0 ok; 1 the step limit ``max_steps`` (accepted + rejected attempts) was hit
-before the final strain; 2 a non-finite state or ``p <= 0`` that step-size reduction
-could not avoid (step below ``1e-12 * axial_strain``), e.g. undrained liquefaction,
+Liquefaction (:data:`~bayesgran.constitutive.model.LIQUEFIED_P_RATIO`): an accepted step
+whose p falls below ``LIQUEFIED_P_RATIO * p0`` ends the path at the strain where the
+step's continuous extension crosses that level (4 safeguarded Newton iterations on the
+quartic from the linear estimate, then one differentiable Newton step, so the event
+strain and state carry their implicit derivative); every later output holds that
+state, ``liquefied`` is True and the status is 0. The event does not move with rtol
+(beyond the interpolant's accuracy), where following p -> 0 succeeded at one tolerance
+and failed at another.
+
+Status: 0 ok (liquefied or not); 1 the step limit ``max_steps`` (accepted + rejected
+attempts) was hit before the final strain; 2 a non-finite state or ``p <= 0`` that
+step-size reduction could not avoid (step below ``1e-12 * axial_strain``),
 or a drained limit point (a step across a sign change of
 :func:`~bayesgran.constitutive.model.drainage_determinant` is rejected like a
 non-finite one, so a loose rtol cannot step over the singularity; the determinant
@@ -45,6 +54,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .model import (
+    LIQUEFIED_P_RATIO,
     Params,
     isotropic_plastic_work,
     shearing_void_ratio,
@@ -78,7 +88,8 @@ class AdaptivePath(NamedTuple):
     """Outputs at ``e1`` (shape (n_out,), or (n_tests, n_out) for a programme).
 
     Fields as :class:`~bayesgran.constitutive.paths.TriaxialPath` (u = 0 when drained),
-    plus status (0 ok, 1 step limit, 2 non-finite / p <= 0) and the work counters.
+    plus status (0 ok, 1 step limit, 2 non-finite / p <= 0), the work counters and
+    ``liquefied`` (the path reached ``LIQUEFIED_P_RATIO * p0`` and holds that state).
     """
 
     e1: jnp.ndarray
@@ -93,6 +104,32 @@ class AdaptivePath(NamedTuple):
     n_rhs: jnp.ndarray
     n_accepted: jnp.ndarray
     n_rejected: jnp.ndarray
+    liquefied: jnp.ndarray
+
+
+def _powers(x):
+    return jnp.stack([x, x * x, x ** 3, x ** 4])
+
+
+def _crossing(p_start, dp, level):
+    """Fraction x of a step where its continuous extension ``p_start + dp . (x, x^2, x^3,
+    x^4)`` (dp: h times the p row of the interpolant) falls to ``level``, given p(0) >
+    level >= p(1): Newton from the linear estimate, clipped to [0, 1], under
+    ``stop_gradient``, then one Newton step outside it, whose derivative is the implicit
+    one, ``dx = -dp(x) / p'(x)``."""
+    def poly(x, p0_, d):
+        return p0_ + d @ _powers(x), d @ jnp.stack([jnp.ones_like(x), 2 * x, 3 * x * x,
+                                                    4 * x ** 3])
+
+    ps, ds = jax.lax.stop_gradient(p_start), jax.lax.stop_gradient(dp)
+    drop = ps - (ps + jnp.sum(ds))
+    x = jnp.clip((ps - level) / jnp.where(drop > 0, drop, 1.0), 0.0, 1.0)
+    for _ in range(4):
+        value, slope = poly(x, ps, ds)
+        x = jnp.clip(x - (value - level) / jnp.where(slope < 0, slope, -1.0), 0.0, 1.0)
+    x = jax.lax.stop_gradient(x)
+    value, slope = poly(x, p_start, dp)
+    return x - jnp.where(slope < 0, (value - level) / jnp.where(slope < 0, slope, -1.0), 0.0)
 
 
 def _bad(y):
@@ -140,13 +177,14 @@ def _path(theta, p0, e_init, axial_strain, drained, e1_eval, rtol, atol, max_ste
     h_init = jax.lax.stop_gradient(jnp.asarray(h0 * t_end if h0 is not None else 1e-4 * t_end,
                                                dtype=jnp.float64))
 
-    # carry: t, y, f, h, err_prev, out, idx, n_acc, n_rej, n_rhs, status, rejected_last
+    # carry: t, y, f, h, err_prev, out, idx, n_acc, n_rej, n_rhs, status, rejected_last,
+    # liquefied
     def cond(c):
-        t, _, _, _, _, _, _, n_acc, n_rej, _, status, _ = c
+        t, _, _, _, _, _, _, n_acc, n_rej, _, status, _, _ = c
         return (t < t_end) & (status == 0) & (n_acc + n_rej < max_steps)
 
     def body(c):
-        t, y, fy, h, err_prev, out, idx, n_acc, n_rej, n_rhs, status, rej_last = c
+        t, y, fy, h, err_prev, out, idx, n_acc, n_rej, n_rhs, status, rej_last, _ = c
         last = t + h >= t_end
         h = jnp.where(last, t_end - t, h)
         ks = [fy]
@@ -170,24 +208,31 @@ def _path(theta, p0, e_init, axial_strain, drained, e1_eval, rtol, atol, max_ste
         h_next = jax.lax.stop_gradient(h * jnp.where(accept, fac_acc, fac_rej))
         t_new = jnp.where(last, t_end, t + h)
         q_mat = kmat.T @ jnp.asarray(_P)                    # (6, 4)
-        out_a, idx_a = write(out, idx, t, t_new, y, q_mat, h)
+        liq = accept & (y_new[0] < floor)                   # liquefied within the step
+        x_ev = _crossing(y[0], h * q_mat[0], floor)
+        t_ev = jnp.where(liq, t + x_ev * h, t_new)
+        y_ev = jnp.where(liq, y + h * (q_mat @ _powers(x_ev)), y_new)
+        out_a, idx_a = write(out, idx, t, t_ev, y, q_mat, h)
         tiny = (~accept) & (h_next < 1e-12 * t_end)
-        return (jnp.where(accept, t_new, t), jnp.where(accept, y_new, y),
+        return (jnp.where(liq, t_end, jnp.where(accept, t_new, t)),  # liquefied: done
+                jnp.where(accept, y_ev, y),
                 jnp.where(accept, f_new, fy), h_next,
                 jnp.where(accept, jnp.maximum(err, 1e-4), err_prev),
                 jnp.where(accept, out_a, out), jnp.where(accept, idx_a, idx),
                 n_acc + accept, n_rej + (~accept), n_rhs + 6,
-                jnp.where(tiny, 2, status), ~accept)
+                jnp.where(tiny, 2, status), ~accept, liq)
 
+    floor = LIQUEFIED_P_RATIO * p0
     c0 = (zero, y0, f0, h_init, jnp.asarray(1e-4), out0, idx0, jnp.int32(0), jnp.int32(0),
-          jnp.int32(1), jnp.int32(0), jnp.asarray(False))
-    t, y, _, _, _, out, idx, n_acc, n_rej, n_rhs, status, _ = jax.lax.while_loop(cond, body, c0)
+          jnp.int32(1), jnp.int32(0), jnp.asarray(False), jnp.asarray(False))
+    t, y, _, _, _, out, idx, n_acc, n_rej, n_rhs, status, _, liquefied = jax.lax.while_loop(
+        cond, body, c0)
     status = jnp.where((status == 0) & (t < t_end), 1, status)
     out = jnp.where((jnp.arange(n_out) >= idx)[:, None], y, out)   # freeze after failure
     p, q = out[:, 0], out[:, 1]
     u = jnp.where(drained, 0.0, p0 + q / 3.0 - p)
     return AdaptivePath(ts, p, q, out[:, 2], out[:, 3], out[:, 4], out[:, 5], u, status,
-                        n_rhs, n_acc, n_rej)
+                        n_rhs, n_acc, n_rej, liquefied)
 
 
 def _eval_points(axial_strain, e1_eval, n_out):

@@ -57,6 +57,7 @@ __all__ = [
     "lcl_margin",
     "isotropic_plastic_work",
     "lcl_void_ratio",
+    "LIQUEFIED_P_RATIO",
     "loading_direction",
     "log_rcl_void_ratio",
     "material_state",
@@ -75,6 +76,16 @@ __all__ = [
 
 PR = 1.0
 """Reference pressure pr (kPa)."""
+
+LIQUEFIED_P_RATIO = 0.01
+"""Liquefaction criterion of a strain-controlled path: the specimen has liquefied once the
+mean effective stress falls to ``LIQUEFIED_P_RATIO * p0`` (1 % of the confining
+pressure: 0.5 kPa at p0 = 50 kPa, below a triaxial cell's resolution of about 1 kPa,
+and where the stiffnesses, which scale with p, vanish). From there the path stays at
+that state (flow at zero effective stress, as a liquefied specimen does) instead of
+following p -> 0, where the outcome would depend on the integrator's tolerance. It is a
+property of the model, not of the step-size controller: the adaptive paths and the
+SciPy reference locate the event and agree on it."""
 
 H_P_ETA_FLOOR = 1e-9
 """The thesis' "large H_p" at eta = 0: ``H_p = L / max(eta, H_P_ETA_FLOOR)``, i.e.

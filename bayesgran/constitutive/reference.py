@@ -4,7 +4,13 @@ The stiffness-form rates :func:`~bayesgran.constitutive.model.triaxial_rates` ar
 integrated with ``scipy.integrate.solve_ivp`` (implicit Radau by default,
 ``rtol = 1e-10``) with the axial strain e1 as the independent variable, and the
 isotropic-stage plastic work is taken with adaptive ``scipy.integrate.quad`` in e (an
-independent check of the Gauss-Legendre rule used by the JAX paths). No JAX import.
+independent check of the Gauss-Legendre rule used by the JAX paths). Liquefaction
+(:data:`~bayesgran.constitutive.model.LIQUEFIED_P_RATIO`) is a terminal event of the
+solver (``p = LIQUEFIED_P_RATIO * p0``, located by SciPy's root finding on the dense
+output); the outputs after it hold the event state, as in
+:mod:`bayesgran.constitutive.adaptive`. A path the solver cannot finish (SciPy's
+``ValueError`` on a non-finite state, a failed step) is reported with ``success =
+False`` and NaN outputs beyond the last solved point, not raised. No JAX import.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ import numpy as np
 from scipy import integrate
 
 from .model import (
+    LIQUEFIED_P_RATIO,
     PR,
     Params,
     icl_pressure,
@@ -38,6 +45,7 @@ class ReferencePath(NamedTuple):
     u: np.ndarray
     success: bool
     nfev: int
+    liquefied: bool
 
 
 def isotropic_plastic_work_quad(p0, e_init, N, lam) -> float:
@@ -74,10 +82,23 @@ def reference_triaxial(theta: Params, p0: float, e_init: float, axial_strain: fl
         e1_eval = np.linspace(0.0, axial_strain, n_out)
     e1_eval = np.asarray(e1_eval, dtype=float)
     z0 = np.array([p0, 0.0, 0.0, 0.0, e_s0, w_p0]) / scale
-    sol = integrate.solve_ivp(rhs, (0.0, axial_strain), z0, method=method, rtol=rtol,
-                              atol=atol, t_eval=e1_eval)
-    y = sol.y * scale[:, None]
+
+    def liquefied(_, z):
+        return z[0] - LIQUEFIED_P_RATIO
+    liquefied.terminal, liquefied.direction = True, -1.0
+
+    try:
+        sol = integrate.solve_ivp(rhs, (0.0, axial_strain), z0, method=method, rtol=rtol,
+                                  atol=atol, t_eval=e1_eval, events=liquefied)
+    except ValueError:  # a non-finite state inside the solver
+        y = np.full((6, e1_eval.size), np.nan)
+        return ReferencePath(e1_eval, *y, np.full(e1_eval.size, np.nan), False, 0, False)
+    y = np.full((6, e1_eval.size), np.nan)
+    y[:, :sol.t.size] = sol.y * scale[:, None]
+    event = sol.status == 1
+    if event:  # hold the state at the event for the later output points
+        y[:, sol.t.size:] = sol.y_events[0][0][:, None] * scale[:, None]
     p, q = y[0], y[1]
     u = np.zeros_like(p) if drained else p0 + q / 3.0 - p
-    return ReferencePath(sol.t, p, q, y[2], y[3], y[4], y[5], u, bool(sol.success),
-                         int(sol.nfev))
+    return ReferencePath(e1_eval, p, q, y[2], y[3], y[4], y[5], u, bool(sol.success),
+                         int(sol.nfev), bool(event))

@@ -91,10 +91,14 @@ PyTensor Op whose gradient is ``J^T g`` (the Jacobian is an output of the same n
 so the simulation runs once per logp-and-gradient evaluation) and, for the JAX
 samplers, as a ``jax.custom_vjp`` function of the same JAX code.
 
-Failures. A simulation whose status is not 0 (step limit, non-finite state or p <= 0,
-e.g. liquefaction; 3: an impossible initial state) or whose Jacobian is not finite
-gives a log-likelihood of -inf through the ``simulation_failed`` potential; its outputs are the frozen finite state
-and its Jacobian is set to 0, so no NaN reaches the sampler. With the PyMC sampler
+Failures. A simulation whose status is not 0 (step limit, non-finite state or p <= 0
+that step reduction could not avoid; 3: an impossible initial state) or whose Jacobian
+is not finite gives a log-likelihood of -inf through the ``simulation_failed``
+potential; its outputs are the frozen finite state and its Jacobian is set to 0, so no
+NaN reaches the sampler. Liquefaction is not a failure: a path whose p falls to
+:data:`~bayesgran.constitutive.model.LIQUEFIED_P_RATIO` p0 holds that state (a
+property of the model, located as an event; it does not move with rtol), so the -inf
+region does not depend on the integrator's tolerance there. With the PyMC sampler
 every draw counts the failed simulations of its trajectory in ``sample_stats``
 (``simulation_failures``, next to ``simulations``); with the JAX samplers the total
 count of the run is in ``sample_stats.attrs``.
