@@ -14,7 +14,7 @@ is relative to p0 for the stresses and the plastic work and absolute for strains
 
 Liquefaction (:data:`~bayesgran.constitutive.model.LIQUEFIED_P_RATIO`): an accepted step
 whose p falls below ``LIQUEFIED_P_RATIO * p0`` ends the path at the strain where the
-step's continuous extension crosses that level (4 safeguarded Newton iterations on the
+step's continuous extension crosses that level (2 safeguarded Newton iterations on the
 quartic from the linear estimate, then one differentiable Newton step, so the event
 strain and state carry their implicit derivative); every later output holds that
 state, ``liquefied`` is True and the status is 0. The event does not move with rtol
@@ -124,7 +124,7 @@ def _crossing(p_start, dp, level):
     ps, ds = jax.lax.stop_gradient(p_start), jax.lax.stop_gradient(dp)
     drop = ps - (ps + jnp.sum(ds))
     x = jnp.clip((ps - level) / jnp.where(drop > 0, drop, 1.0), 0.0, 1.0)
-    for _ in range(4):
+    for _ in range(2):
         value, slope = poly(x, ps, ds)
         x = jnp.clip(x - (value - level) / jnp.where(slope < 0, slope, -1.0), 0.0, 1.0)
     x = jax.lax.stop_gradient(x)
