@@ -571,14 +571,15 @@ class Table:
         return None
 
     def number(self, row: Row, key: str, label: str, channel: bool = False) -> float:
-        """The number in the cell (file units); NaN and a problem if there is none.
-        An empty cell of a `channel` (a measurement that ``skip_blank_rows`` checks)
-        names that option."""
+        """The number in the cell (file units); NaN and a problem if there is none or it
+        lies outside its plausible range (:meth:`plausible`). An empty cell of a
+        `channel` (a measurement that ``skip_blank_rows`` checks) names that option."""
         hint = ("; set cleaning skip_blank_rows = true to drop rows with an empty "
                 "measurement" if channel else "")
         line = self.line_of(key, row.line)
         value = cell_number(self.log, row.cells[key], label, line, self.label(key), hint)
-        self.plausible(value, key, row.cells[key], line, label)
+        if not self.plausible(value, key, row.cells[key], line, label):
+            return math.nan  # refused: not read further, as an unreadable cell
         return value
 
     def groups(self) -> list[tuple[str, list[Row]]]:

@@ -17,6 +17,7 @@ Column names are case-insensitive and stripped of whitespace.
   and ballast; standard sieves stop at 125 mm): a size outside names the unit slip it
   suggests (micrometres under ``size_mm``, millimetres under ``size_um``); the layout's
   ``limits`` (e.g. ``limits = { size_mm = [1e-4, 2000] }``) widens the range.
+  Retained masses (``mass_g``) are plausible up to 1e8 g (100 t).
 * value, exactly one of ``passing_pct`` (percent passing, 0-100), ``passing``
   (fraction passing, 0-1), ``cumulative_retained_pct`` (percent retained on and above
   each sieve, 100 - passing), ``retained_pct`` (percent retained on each sieve) or
@@ -76,6 +77,7 @@ _RETAINED = ("retained_pct", "mass_g")
 _CUMULATIVE = "cumulative_retained_pct"
 _RESERVED = frozenset({"sample", "size", *_SIZE_SCALE, *_VALUE_COLUMNS})
 _SIZE_LIMITS_MM = (1e-4, 1000.0)  # 0.1 um (laser diffraction) to 1 m (field screens)
+_MASS_LIMIT_G = 1e8  # 100 t: field gradings of rockfill with 1 m particles weigh tonnes
 
 
 def _size_hint(key: str, above: bool) -> str:
@@ -91,8 +93,9 @@ def _size_hint(key: str, above: bool) -> str:
 
 _SCHEMA = Schema({key: key for key in ("sample", *_SIZE_SCALE, *_VALUE_COLUMNS)},
                  fields=frozenset({"sample"}), others=True, block="sieve",
-                 limits={key: tuple(b / scale for b in _SIZE_LIMITS_MM)
-                         for key, scale in _SIZE_SCALE.items()}, range_hint=_size_hint)
+                 limits={**{key: tuple(b / scale for b in _SIZE_LIMITS_MM)
+                            for key, scale in _SIZE_SCALE.items()},
+                         "mass_g": (0.0, _MASS_LIMIT_G)}, range_hint=_size_hint)
 SIEVING_LOSS_PCT = {"ASTM C136": 0.3, "EN 933-1": 1.0}
 """Largest difference between the sum of the retained masses and the mass sieved
 (``total_mass_g``) that each standard allows, percent of the mass sieved."""
@@ -433,10 +436,13 @@ def _parse_row(ctx: _Context, columns: _Columns, row: Row, index: int,
     size_text, value_text = cells[columns.size], cells[columns.value]
     size = 0.0 if size_text.lower() == "pan" else _SIZE_SCALE[ctx.size_column] * cell_number(
         ctx.log, size_text, None, line, ctx.name(columns.size))
-    if size > 0:
-        table.plausible(size / _SIZE_SCALE[ctx.size_column], ctx.size_column, size_text,
-                        line, "sieve size")
+    if size > 0 and not table.plausible(size / _SIZE_SCALE[ctx.size_column], ctx.size_column,
+                                        size_text, line, "sieve size"):
+        size = math.nan  # refused: not read further (as an unreadable cell)
     value = cell_number(ctx.log, value_text, None, line, ctx.name(columns.value))
+    if ctx.value_column == "mass_g" and not table.plausible(value, "mass_g", value_text, line,
+                                                            "retained mass"):
+        value = math.nan
     if columns.sample is not None:
         sample = cells[columns.sample]
         if not sample:

@@ -314,3 +314,17 @@ def test_quoted_header_names_and_cells_are_cut_and_listed_at_most_twelve(tmp_pat
     text = str(problems(read_crushing_csv, path))
     assert "'" + "y" * 37 + "...'" in text and "y" * 41 not in text
     assert _table.shown("a\x00b") == "a?b"
+
+
+def test_an_implausible_value_is_refused_once_and_not_computed_with(tmp_path):
+    """1e308 g retained masses overflowed the sums (NaN passing, RuntimeWarnings) behind
+    the refusal; a 1e308 N force also failed the Jaeger stress computed from it."""
+    err = problems(read_sieve_csv, write(tmp_path, "size_mm,mass_g", "pan,10", "0.1,1e308",
+                                         "0.2,1e308", "0.4,100"))
+    assert places(err) == [(3, "mass_g"), (4, "mass_g")]
+    assert err.problems[0].rule.startswith("retained mass 1e308 g lies outside the plausible "
+                                           "range 0 to 1e+08 g")
+    err = problems(read_crushing_csv, write(tmp_path, "size_mm,force_N,broken", "1.5,1e308,true",
+                                            "1.5,40,true", "1.6,45,true", "1.4,30,true",
+                                            name="c.csv"))
+    assert places(err) == [(2, "force_N")]
