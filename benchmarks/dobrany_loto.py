@@ -24,7 +24,7 @@ Output: reports/bench/dobrany_loto_<model>.json (per residual model) and
 dobrany_loto.md (the tables of both), and the posterior of every fit in
 reports/bench/dobrany_loto/ (``<model>_without_<test>.nc``, ``<model>_all.nc``).
 Usage: python benchmarks/dobrany_loto.py [--models iid,ar1,ar1_test] [--draws 300
---tune 300 --chains 2] [--skip-full] [--table-only]
+--tune 300 --chains 2] [--skip-full | --full-only] [--table-only]
 """
 
 from __future__ import annotations
@@ -124,6 +124,9 @@ def markdown(result: dict) -> str:
                 cells.append(f"{w['q50']:.4g} [{w['q05']:.4g}, {w['q95']:.4g}] "
                              f"(width {w['q95'] - w['q05']:.3g})")
             lines.append(f"| {n} | " + " | ".join(cells) + " |")
+        lines.append("| sampler, divergences, s | " + " | ".join(
+            f"{r.get('sampler', result['sampler'])}, {r.get('divergences', '-')}, "
+            f"{r['fit_seconds']:.0f}" for r in result["full"].values()) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -157,6 +160,8 @@ def main(argv=None) -> None:
     ap.add_argument("--chains", type=int)
     ap.add_argument("--n-draws", type=int, default=200, help="predictive draws per test")
     ap.add_argument("--skip-full", action="store_true")
+    ap.add_argument("--full-only", action="store_true",
+                    help="run only the full fit; keep the model's held-out results")
     ap.add_argument("--table-only", action="store_true",
                     help="write dobrany_loto.md from the result files, run nothing")
     args = ap.parse_args(argv)
@@ -182,7 +187,11 @@ def run_model(model: str, args) -> None:
     residuals, test_effects = MODELS[model]
     spec = dataclasses.replace(_triaxial_spec(scene), residuals=residuals,
                                test_effects=test_effects)
-    for k, held in enumerate(tests):
+    if args.full_only and _result_path(model).is_file():
+        import json
+
+        result = json.loads(_result_path(model).read_text()) | {"full": {}}
+    for k, held in enumerate(tests if not args.full_only else ()):
         rest = [t for i, t in enumerate(tests) if i != k]
         idata, seconds = fit(rest, iso, oed, spec, sampler)
         write_netcdf(idata, out_dir / f"{model}_without_{held.name}.nc", force=True)
@@ -194,7 +203,10 @@ def run_model(model: str, args) -> None:
     if not args.skip_full:
         idata, seconds = fit(tests, iso, oed, spec, sampler)
         write_netcdf(idata, out_dir / f"{model}_all.nc", force=True)
-        result["full"][model] = {"widths": widths(idata), "fit_seconds": seconds}
+        result["full"][model] = {"widths": widths(idata), "fit_seconds": seconds,
+                                 "sampler": f"{sampler.chains} x {sampler.draws} draws "
+                                            f"after {sampler.tune}",
+                                 "divergences": int(idata.sample_stats["diverging"].sum())}
         write_json(_result_path(model), result)
 
 
