@@ -437,3 +437,16 @@ def test_a_widened_range_is_a_scene_key(tmp_path, capsys):
     message = one_error_line(capsys.readouterr().err)
     assert "key 'data.format.crushing.limits.force_N'" in message
     assert "two finite numbers with lo < hi (got [1, 0])" in message
+
+
+def test_a_data_file_that_is_not_a_table_is_not_quoted(tmp_path, capsys, no_sampling):
+    """Issue 16, hole 10: a system file named as data had its first line printed."""
+    scene, csv_path = write_case(tmp_path, "root:x:0:0:root:/root:/bin/bash\n"
+                                           "daemon:x:1:1:daemon:/usr/sbin:/usr/sbin/nologin\n")
+    before = snapshot(tmp_path)
+    assert main(["run", str(scene), "--out", str(tmp_path / "out")]) == 2
+    message = one_error_line(capsys.readouterr().err)
+    assert message.endswith("line 1: the header has 1 column; every table has at least 2, "
+                            "separated by commas")
+    assert "daemon" not in message and ":x:0:0:" not in message
+    assert created(tmp_path, before) == set()
