@@ -60,7 +60,7 @@ from .errors import MAX_LISTED, DataError, DataProblems, Problem, SceneError
 
 __all__ = ["CleaningPolicy", "CleaningRecord", "DataProblems", "MAX_LISTED", "Problem",
            "ProblemLog", "Row", "Schema", "Table", "cell_number", "cleaning_policy",
-           "freeze", "line_span", "parse_number", "shown", "shown_names", "unit_of"]
+           "freeze", "limit_bounds", "line_span", "parse_number", "shown", "shown_names", "unit_of"]
 
 IGNORE = "ignore"
 
@@ -277,6 +277,16 @@ def shown_names(names) -> str:
     return ", ".join(listed) + (f" and {more} more" if more > 0 else "")
 
 
+def limit_bounds(bounds) -> tuple[float, float] | None:
+    """A ``limits`` entry as ``(lo, hi)``: two finite numbers with lo < hi; None if it is
+    not one."""
+    pair = list(bounds) if isinstance(bounds, (list, tuple)) else []
+    if len(pair) != 2 or not all(isinstance(b, (int, float)) and not isinstance(b, bool)
+                                 and math.isfinite(b) for b in pair) or pair[0] >= pair[1]:
+        return None
+    return float(pair[0]), float(pair[1])
+
+
 def _one_column(names: list[str]) -> str:
     """Why a header of one column is refused; its text is not quoted."""
     for sep, name in ((";", "semicolon"), ("\t", "tab")):
@@ -434,15 +444,12 @@ class Table:
                          f"{', '.join(self.schema.name(k) for k in self.schema.limits)}",
                          column=name)
                 continue
-            pair = list(bounds) if isinstance(bounds, (list, tuple)) else []
-            numbers = [float(b) for b in pair if isinstance(b, (int, float))
-                       and not isinstance(b, bool)]
-            if len(pair) != 2 or len(numbers) != 2 or not all(map(math.isfinite, numbers)) \
-                    or numbers[0] >= numbers[1]:
+            pair = limit_bounds(bounds)
+            if pair is None:
                 self.add(f"limits.{name} must be [lo, hi], two finite numbers with lo < hi "
                          f"(got {bounds!r})", column=name)
                 continue
-            limits[key] = (numbers[0], numbers[1])
+            limits[key] = pair
         return limits
 
     def plausible(self, value: float, key: str, text: str, line: int | None,

@@ -70,14 +70,6 @@ def _check_model(scene, curves, specs=None) -> list:
         raise SceneError(exc.rule, scene.path, exc.key) from None
 
 
-def _check_memory(scene, models, sampler, force: bool) -> int:
-    """The run's estimated peak memory; refused above the memory available unless
-    ``force`` (:mod:`bayesgran.inference.memory`)."""
-    from .inference.memory import check_memory
-
-    return check_memory(models, sampler, scene.path, force)
-
-
 def _compared_specs(scene):
     """The calibration spec of the scene's model and of each model it compares with."""
     from .inference.compare import compared_spec
@@ -150,6 +142,7 @@ def _cmd_validate(args):
 
 
 def _cmd_run(args):
+    from .inference.memory import check_memory
     from .inference.store import check_output_dir, close_run, open_run, write_netcdf
     from .interrupt import interrupted, interruptible
     from .kinds import cleaning_records
@@ -160,8 +153,7 @@ def _cmd_run(args):
     target = out_dir / "posterior.nc"
     if target.exists() and not args.force:
         raise ResultExistsError(f"{target} exists; pass --force to replace it")
-    models = _check_model(scene, curves)
-    _check_memory(scene, models, scene.sampler, args.force)
+    check_memory(_check_model(scene, curves), scene.sampler, scene.path, args.force)
     shown = _warn_uninformed(scene, curves)
     sampler = scene.sampler if not args.quiet else _quiet(scene.sampler)
     prov = provenance(scene, argv=args.command_line)
@@ -350,9 +342,10 @@ def _cmd_compare(args):
         raise SceneError("model comparison needs the dirichlet_multinomial likelihood",
                          scene.path, "likelihood.kind")
     from .inference.compare import compared_spec
+    from .inference.memory import check_memory
 
     specs = [compared_spec(scene.spec, name) for name in models]
-    _check_memory(scene, _check_model(scene, curves, specs), scene.sampler, args.force)
+    check_memory(_check_model(scene, curves, specs), scene.sampler, scene.path, args.force)
     sampler = scene.sampler if not args.quiet else _quiet(scene.sampler)
     with interruptible():
         try:

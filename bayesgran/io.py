@@ -434,11 +434,11 @@ def _parse_row(ctx: _Context, columns: _Columns, row: Row, index: int,
     line, cells = row
     sample = table.default_name
     size_text, value_text = cells[columns.size], cells[columns.value]
-    size = 0.0 if size_text.lower() == "pan" else _SIZE_SCALE[ctx.size_column] * cell_number(
+    size = 0.0 if size_text.lower() == "pan" else cell_number(
         ctx.log, size_text, None, line, ctx.name(columns.size))
-    if size > 0 and not table.plausible(size / _SIZE_SCALE[ctx.size_column], ctx.size_column,
-                                        size_text, line, "sieve size"):
+    if size > 0 and not table.plausible(size, ctx.size_column, size_text, line, "sieve size"):
         size = math.nan  # refused: not read further (as an unreadable cell)
+    size *= _SIZE_SCALE[ctx.size_column]
     value = cell_number(ctx.log, value_text, None, line, ctx.name(columns.value))
     if ctx.value_column == "mass_g" and not table.plausible(value, "mass_g", value_text, line,
                                                             "retained mass"):

@@ -803,13 +803,13 @@ _FORMAT_KEYS = {"header_line": int, "columns": dict, "metadata": dict, "constant
 
 
 def _check_limits(limits: dict, path: Path, key: str) -> None:
-    """``limits = { q_kPa = [lo, hi], ... }``: two finite numbers, lo < hi (which names
-    have a range is the reader's to say)."""
+    """``limits = { q_kPa = [lo, hi], ... }``: two finite numbers, lo < hi
+    (:func:`bayesgran._table.limit_bounds`; which names have a range is the reader's to
+    say)."""
+    from ._table import limit_bounds
+
     for name, bounds in limits.items():
-        ok = (isinstance(bounds, list) and len(bounds) == 2
-              and all(isinstance(b, (int, float)) and not isinstance(b, bool)
-                      and math.isfinite(b) for b in bounds) and bounds[0] < bounds[1])
-        if not ok:
+        if limit_bounds(bounds) is None:
             raise SceneError(f"a plausible range is [lo, hi], two finite numbers with "
                              f"lo < hi (got {bounds!r})", path, f"{key}.{name}")
 

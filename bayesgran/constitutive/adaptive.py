@@ -122,7 +122,7 @@ def _crossing(p_start, dp, level):
                                                     4 * x ** 3])
 
     ps, ds = jax.lax.stop_gradient(p_start), jax.lax.stop_gradient(dp)
-    drop = ps - (ps + jnp.sum(ds))
+    drop = -jnp.sum(ds)                                     # p(0) - p(1)
     x = jnp.clip((ps - level) / jnp.where(drop > 0, drop, 1.0), 0.0, 1.0)
     for _ in range(2):
         value, slope = poly(x, ps, ds)

@@ -87,13 +87,12 @@ def reference_triaxial(theta: Params, p0: float, e_init: float, axial_strain: fl
         return z[0] - LIQUEFIED_P_RATIO
     liquefied.terminal, liquefied.direction = True, -1.0
 
+    y = np.full((6, e1_eval.size), np.nan)
     try:
         sol = integrate.solve_ivp(rhs, (0.0, axial_strain), z0, method=method, rtol=rtol,
                                   atol=atol, t_eval=e1_eval, events=liquefied)
     except ValueError:  # a non-finite state inside the solver
-        y = np.full((6, e1_eval.size), np.nan)
         return ReferencePath(e1_eval, *y, np.full(e1_eval.size, np.nan), False, 0, False)
-    y = np.full((6, e1_eval.size), np.nan)
     y[:, :sol.t.size] = sol.y * scale[:, None]
     event = sol.status == 1
     if event:  # hold the state at the event for the later output points

@@ -57,20 +57,24 @@ def values_per_draw(model) -> tuple[int, int]:
     """``(values stored per draw, observed values)`` of a PyMC model: free variables as
     sampled and as reported, deterministics, one log-likelihood term per observed value
     and :data:`SAMPLE_STATS`."""
-    stored = _sizes(model, [*model.free_RVs, *model.value_vars, *model.deterministics])
-    observed = sum(_sizes(model, list(model.observed_RVs)))
-    return sum(stored) + observed + SAMPLE_STATS, observed
+    stored = [*model.free_RVs, *model.value_vars, *model.deterministics]
+    sizes = _sizes(model, stored + list(model.observed_RVs))
+    observed = sum(sizes[len(stored):])
+    return sum(sizes) + SAMPLE_STATS, observed
+
+
+def _bytes(counts, chains: int, draws: int) -> int:
+    """The estimate (module docstring) from each model's :func:`values_per_draw`."""
+    from .calibrate import PREDICTIVE_DRAWS
+
+    return BASELINE_BYTES + sum(
+        8 * (PEAK_COPIES * chains * draws * per_draw + PREDICTIVE_DRAWS * observed)
+        for per_draw, observed in counts)
 
 
 def run_bytes(models, chains: int, draws: int) -> int:
     """Estimated peak memory of a run fitting ``models`` (module docstring), bytes."""
-    from .calibrate import PREDICTIVE_DRAWS
-
-    total = BASELINE_BYTES
-    for model in models:
-        per_draw, observed = values_per_draw(model)
-        total += 8 * (PEAK_COPIES * chains * draws * per_draw + PREDICTIVE_DRAWS * observed)
-    return total
+    return _bytes([values_per_draw(m) for m in models], chains, draws)
 
 
 def available_bytes() -> int | None:
@@ -100,10 +104,10 @@ def size_text(n: float) -> str:
 def check_memory(models, sampler, source=None, force: bool = False) -> int:
     """The run's estimated peak memory (bytes); a SceneError on ``sampler.draws`` if it
     exceeds the memory available, unless ``force``."""
-    need = run_bytes(models, sampler.chains, sampler.draws)
-    have = available_bytes()
+    counts = [values_per_draw(m) for m in models]
+    need, have = _bytes(counts, sampler.chains, sampler.draws), available_bytes()
     if have is not None and need > have and not force:
-        per_draw = sum(values_per_draw(m)[0] for m in models)
+        per_draw = sum(c[0] for c in counts)
         raise SceneError(
             f"this run needs about {size_text(need)} of memory ({sampler.chains} chains x "
             f"{sampler.draws} draws x {per_draw} values x 8 bytes x {PEAK_COPIES} copies, "
