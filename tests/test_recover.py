@@ -19,7 +19,7 @@ from bayesgran._arviz import az
 from bayesgran.cli import main
 from bayesgran.errors import BayesgranError, SceneError, SimulationError
 from bayesgran.kinds import load_data
-from bayesgran.report.study import build_study_report
+from bayesgran.report.study import build_study_report, read_study
 from bayesgran.scene import load_scene
 from bayesgran.study import PsdAdapter, draw_truth, make_adapter, replicate, summary
 from bayesgran.study.replicate import replicate_seeds
@@ -253,10 +253,12 @@ def test_resume_refuses_when_the_scene_file_changed(tmp_path, capsys):
 @dataclass(frozen=True)
 class _Stub(PsdAdapter):
     """The PSD adapter with a stand-in sampler (NumPy draws, no PyMC): ``made`` draws
-    per chain instead of the ones asked, or a failing simulation."""
+    per chain instead of the ones asked, a failing simulation, or a stuck sampler
+    (every draw divergent, each chain at its own value)."""
 
     made: int | None = None
     fail: bool = False
+    stuck: bool = False
 
     def simulate(self, truth, rng):
         if self.fail:
@@ -266,9 +268,10 @@ class _Stub(PsdAdapter):
     def calibrate(self, data, sampler):
         rng = np.random.default_rng(sampler.random_seed)
         shape = (sampler.chains, self.made or sampler.draws)
+        offset = np.arange(shape[0])[:, None] * 10.0 if self.stuck else 0.0
         return az.from_dict(
-            posterior={p: rng.lognormal(0, 1, shape) for p in self.parameters},
-            sample_stats={"diverging": np.zeros(shape, bool)})
+            posterior={p: rng.lognormal(offset, 1, shape) for p in self.parameters},
+            sample_stats={"diverging": np.full(shape, self.stuck)})
 
     def posterior_draws(self, idata):
         return {p: idata.posterior[p].values for p in self.parameters}
@@ -315,8 +318,41 @@ def test_failed_replicates_are_recorded_and_left_out(tmp_path, monkeypatch, n_ok
     page = build_study_report(study, tmp_path / "report").read_text()
     assert ("No replicate calibrated" in page) == (n_ok == 0)
     assert (tmp_path / "report" / "figures" / "sbc_ranks.png").exists() == (n_ok > 0)
-    assert f"({n_ok} calibrated, {n_failed} failed)" in page
+    assert f"({n_ok} calibrated, {n_failed} failed; 0 did not converge" in page
     assert page.count("the stand-in simulator fails") == n_failed  # flagged, with the error
+
+
+def test_a_replicate_whose_sampler_is_stuck_is_named_and_left_out(tmp_path, monkeypatch):
+    config = _config(tmp_path / "study", n=4, sbc_draws=19)
+    for i in range(4):
+        _stub(monkeypatch, config, stuck=i == 2)
+        assert replicate.run_replicate(config, i)["status"] == "ok"  # it ran...
+        monkeypatch.undo()
+    _stub(monkeypatch, config)
+    study = summary.summarise(config)
+    assert list(study["converged"].values) == [1, 1, 0, 1]  # ...but did not converge
+    assert list(study["used"].values) == [1, 1, 0, 1]
+    assert study.attrs["n_ok"] == 4 and study.attrs["n_used"] == 3
+    assert json.loads(study.attrs["unconverged_replicates"]) == [2]
+    assert float(study["r_hat_max"][2]) > summary.STUCK_R_HAT  # its values are kept
+    assert np.isnan(study["rank"].values[2]).all() and np.isnan(study["covered_90"][2]).all()
+    assert int(study["rank_counts"].sum()) == 3 * 3
+    kept = study["covered_90"].values[[0, 1, 3]]
+    np.testing.assert_array_equal(study["coverage_90"].values, kept.mean(axis=0))
+    text = summary.format_summary(study)
+    assert "did not converge" in text and "replicates 2; aggregates over 3" in text
+    page = build_study_report(study, tmp_path / "report").read_text()
+    assert "1 did not converge and are left out, 3 in the aggregates" in page
+    assert page.count("not converged, left out") == 1
+
+
+def test_a_study_summary_without_the_used_flag_is_refused_with_the_remedy(tmp_path):
+    import xarray as xr
+    path = tmp_path / "study.nc"
+    xr.Dataset({"failed": ("replicate", [0])}, attrs={"result_kind": "recovery_study"}
+               ).to_netcdf(path, engine="netcdf4")
+    with pytest.raises(BayesgranError, match="--resume"):
+        read_study(path)
 
 
 @pytest.mark.parametrize("fix", ["kappa_p", "kappa_p=abc"])

@@ -4,7 +4,9 @@ Figures (``figures/*.png``, embedded in ``report.html``): SBC rank histograms wi
 the 99 % band of a uniform histogram, coverage of the 50 % and 90 % intervals per
 parameter with exact 95 % intervals, and truth against posterior mean with the 90 %
 intervals. Tables: the per-parameter summary, the run facts, the replicates that
-failed or were flagged by their diagnostics, and the study's provenance.
+failed or were flagged by their diagnostics, and the study's provenance. The figures and
+the parameter table hold the replicates of the aggregates (``used``: calibrated, sampler
+converged).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
+from ..errors import BayesgranError
 from ..inference.store import atomic_write_text
 from ..study.sbc import expected_band
 from ..study.summary import convergence_flags
@@ -55,9 +58,21 @@ def is_study_file(path) -> bool:
 
 
 def read_study(path) -> xr.Dataset:
-    """``study.nc`` loaded into memory."""
+    """``study.nc`` loaded into memory.
+
+    Raises
+    ------
+    BayesgranError
+        The file predates the ``used`` flag (written before unconverged replicates were
+        left out of the aggregates): ``recover --resume`` summarises it again.
+    """
     with xr.open_dataset(path, engine="netcdf4") as ds:
-        return ds.load()
+        study = ds.load()
+    if "used" not in study:
+        raise BayesgranError(f"{path}: this study summary has no 'used' flag (written by an "
+                             "older bayesgran); run `bayesgran recover <scene> --resume` with "
+                             "the study's options to summarise its replicates again")
+    return study
 
 
 def _grid(n: int, width: float = 4.0, height: float = 3.2):
@@ -70,13 +85,13 @@ def _grid(n: int, width: float = 4.0, height: float = 3.2):
 def _rank_figure(study: xr.Dataset) -> Figure:
     counts = study["rank_counts"]
     bins = counts.sizes["rank_bin"]
-    n_ok = int(study.attrs["n_ok"])
-    lo, hi = expected_band(n_ok, bins)
+    n_used = int(study.attrs["n_used"])
+    lo, hi = expected_band(n_used, bins)
     width = (study.attrs["sbc_draws"] + 1) / bins
     fig, axes = _grid(counts.sizes["parameter"])
     for ax, name in zip(axes, counts["parameter"].values):
         ax.axhspan(lo, hi, color=_BAND, alpha=0.4, lw=0, label="99 % band if uniform")
-        ax.axhline(n_ok / bins, color="#555", lw=1)
+        ax.axhline(n_used / bins, color="#555", lw=1)
         ax.bar(counts["rank_bin"].values, counts.sel(parameter=name).values, width=width,
                align="edge", color=_BAR, edgecolor="white")
         p = float(study["sbc_pvalue"].sel(parameter=name))
@@ -107,7 +122,7 @@ def _coverage_figure(study: xr.Dataset) -> Figure:
 
 
 def _recovery_figure(study: xr.Dataset) -> Figure:
-    ok = study["failed"].values == 0
+    ok = study["used"].values == 1
     fig, axes = _grid(study.sizes["parameter"])
     for ax, name in zip(axes, study["parameter"].values):
         s = study.sel(parameter=name)
@@ -167,7 +182,8 @@ def _facts_table(study: xr.Dataset) -> str:
     flags = convergence_flags(study)
     facts = [("scene", f"{a['scene']} ({a['scene_file']})"),
              ("replicates", f"{a['n_replicates']} ({a['n_ok']} calibrated, "
-                            f"{a['n_failed']} failed)"),
+                            f"{a['n_failed']} failed; {a['n_unconverged']} did not converge "
+                            f"and are left out, {a['n_used']} in the aggregates)"),
              ("truths", "prior draws" + (f"; fixed {a['fixed']}" if a["fixed"] != "{}" else "")),
              ("sampler (per replicate)", a["sampler"]), ("base seed", a["base_seed"]),
              ("SBC", f"{a['sbc_draws']} thinned posterior draws, {a['sbc_bins']} bins"),
@@ -197,7 +213,9 @@ def _flagged_table(study: xr.Dataset, limit: int = 50) -> str:
     for i in idx[:limit]:
         s = study.isel(replicate=i)
         rows.append([cell(str(int(s["replicate"])), "name"),
-                     cell("failed" if int(s["failed"]) else "ok"),
+                     cell("failed" if int(s["failed"]) else
+                          "ok" if int(s["converged"]) else "not converged, left out",
+                          "" if int(s["used"]) else "flag"),
                      cell(str(int(s["divergences"])), "flag" if int(s["divergences"]) else ""),
                      cell(num(float(s["r_hat_max"]), "rhat")),
                      cell(num(float(s["ess_bulk_min"]), "ess")),
@@ -215,9 +233,9 @@ def _figure_sections(study, sections, figs, caveat) -> list[str]:
         sections.h2("sbc", "SBC rank histograms") + caveat + figs.embed(
             "sbc_ranks", _rank_figure(study),
             "Rank of the truth among the thinned posterior draws, over the replicates that "
-            "calibrated. Grey: the 99 % range of each bar if the ranks are uniform; line: its "
-            "expectation. A U shape means overconfident posteriors, a hump underconfident, "
-            "a slope biased."),
+            "calibrated with a converged sampler. Grey: the 99 % range of each bar if the "
+            "ranks are uniform; line: its expectation. A U shape means overconfident "
+            "posteriors, a hump underconfident, a slope biased."),
         sections.h2("coverage", "Coverage") + figs.embed(
             "coverage", _coverage_figure(study),
             "Fraction of replicates whose central 50 % and 90 % posterior intervals hold the "
@@ -256,11 +274,11 @@ def build_study_report(study, out_dir, title: str | None = None) -> Path:
               "<p>Some parameters were held fixed, so the truths are not prior draws: "
               "ranks need not be uniform even for a calibrated posterior.</p>")
     parts = [sections.h2("summary", "Parameters") + _parameter_table(study)]
-    if study.attrs["n_ok"]:
+    if study.attrs["n_used"]:
         parts += _figure_sections(study, sections, figs, caveat)
     else:
-        parts.append('<p class="flag">No replicate calibrated: see the flagged replicates '
-                     "below for the errors.</p>")
+        parts.append('<p class="flag">No replicate calibrated with a converged sampler: see '
+                     "the flagged replicates below for the errors.</p>")
     parts += [
         sections.h2("run", "Run facts") + _facts_table(study),
         sections.h2("flagged", "Flagged replicates") + _flagged_table(study),

@@ -5,7 +5,14 @@ variance and quantiles, the SBC rank, whether the central 50 % / 90 % intervals
 cover the truth, the posterior contraction ``1 - var_post / var_prior``, R-hat and
 bulk ESS; per replicate: divergences, simulation failures, the largest R-hat, the
 smallest ESS, wall time, status. Failed replicates (``failed == 1``) carry NaN and are
-left out of every aggregate.
+left out of every aggregate. So are the replicates whose sampler did not converge
+(``converged == 0``: largest R-hat above :data:`STUCK_R_HAT` or more than
+:data:`STUCK_DIVERGENT_SHARE` of the draws divergent): a stuck chain is a failed
+calibration whose quantiles say nothing about the posterior, and counting it would
+test the sampler, not the interval. They keep their values in the table, are counted
+in the attrs (``n_unconverged``) and named by the summary and the report. Leaving
+replicates out on a diagnostic can itself bias coverage, which is why the threshold is
+a gross one (the strict limits, ``RHAT_MAX`` and ``ESS_MIN``, are only flagged).
 
 Per parameter: coverage of the 50 % and 90 % intervals with the binomial standard
 error, the exact (Clopper-Pearson) 95 % interval and the exact binomial test
@@ -34,10 +41,16 @@ from .._arviz import ESS_MIN, RHAT_MAX
 from .replicate import StudyConfig, prior_rng, read_replicate, replicate_path, study_scene
 from .sbc import binomial_interval, default_bins, rank_counts, uniformity_test
 
-__all__ = ["summarise", "format_summary", "convergence_flags", "PRIOR_DRAWS"]
+__all__ = ["summarise", "format_summary", "convergence_flags", "PRIOR_DRAWS", "STUCK_R_HAT",
+           "STUCK_DIVERGENT_SHARE"]
 
 PRIOR_DRAWS = 20000
 """Prior draws behind the prior mean and variance (the contraction's reference)."""
+
+STUCK_R_HAT = 1.1
+"""Largest R-hat of a replicate that counts as converged (Gelman & Rubin's threshold)."""
+STUCK_DIVERGENT_SHARE = 0.1
+"""Largest share of divergent draws of a replicate that counts as converged."""
 
 _UNITS = "as parameter_units"
 
@@ -47,23 +60,33 @@ def _attrs(long_name: str, units: str = _UNITS) -> dict:
 
 
 def _table(config: StudyConfig) -> xr.Dataset:
-    """The replicate files stacked on dim ``replicate``, status and error as variables."""
+    """The replicate files stacked on dim ``replicate``, status and error as variables,
+    and ``used``: calibrated and converged (the replicates of the aggregates)."""
     reps = [read_replicate(replicate_path(config.out_dir, i))
             for i in range(config.n_replicates)]
     table = xr.concat(reps, dim="replicate", coords="minimal", compat="override",
                       combine_attrs="override")
-    failed = [int(r.attrs["status"] != "ok") for r in reps]
+    failed = np.array([r.attrs["status"] != "ok" for r in reps])
+    draws = config.sampler["draws"] * config.sampler["chains"]
+    stuck = ((table["r_hat"].max("parameter") > STUCK_R_HAT)
+             | (table["divergences"] > STUCK_DIVERGENT_SHARE * draws)).values & ~failed
     return table.assign(
         replicate=("replicate", np.arange(config.n_replicates)),
-        failed=("replicate", np.array(failed, np.int8),
+        failed=("replicate", failed.astype(np.int8),
                 {"long_name": "calibration failed (1) or ran (0)", "units": "1"}),
+        converged=("replicate", (~stuck).astype(np.int8),
+                   {"long_name": f"sampler converged (0: R-hat > {STUCK_R_HAT} or more than "
+                                 f"{STUCK_DIVERGENT_SHARE:.0%} of the draws divergent)",
+                    "units": "1"}),
+        used=("replicate", (~failed & ~stuck).astype(np.int8),
+              {"long_name": "in the aggregates: calibrated and converged", "units": "1"}),
         error=("replicate", [r.attrs["error"] for r in reps], {"long_name": "failure message"}))
 
 
 def _per_replicate(table: xr.Dataset, prior_var: xr.DataArray) -> xr.Dataset:
     truth = table["truth"]
     q = table["post_quantile"]
-    ok = table["failed"] == 0
+    ok = table["used"] == 1
     rank = (table["sbc_draws"] < truth).sum("sbc_draw").where(ok)
     cover = {level: ((q.sel(quantile=lo) <= truth) & (truth <= q.sel(quantile=hi)))
              .astype(float).where(ok)
@@ -75,7 +98,7 @@ def _per_replicate(table: xr.Dataset, prior_var: xr.DataArray) -> xr.Dataset:
                                                     "1")),
         "covered_90": cover[90].assign_attrs(_attrs("central 90 % interval covers the truth",
                                                     "1")),
-        "contraction": (1.0 - table["post_var"] / prior_var).assign_attrs(
+        "contraction": (1.0 - table["post_var"] / prior_var).where(ok).assign_attrs(
             _attrs("posterior contraction 1 - var_post / var_prior", "1")),
         "r_hat_max": table["r_hat"].max("parameter").assign_attrs(
             _attrs("largest R-hat of the replicate", "1")),
@@ -147,11 +170,12 @@ def summarise(config: StudyConfig, bins: int | None = None) -> xr.Dataset:
                              attrs=_attrs("prior variance (from prior draws)",
                                           "square of parameter_units"))
     per = _per_replicate(table, prior_var)
-    ok = table["failed"] == 0
-    n_ok = int(ok.sum())
+    n_ok = int((table["failed"] == 0).sum())
+    used = table["used"] == 1
+    n_used = int(used.sum())
     n_ranks = config.sbc_draws + 1
-    bins = bins or default_bins(n_ranks, n_ok)
-    error = (table["post_mean"] - table["truth"]).where(ok)
+    bins = bins or default_bins(n_ranks, n_used)
+    error = (table["post_mean"] - table["truth"]).where(used)
     study = xr.merge([table, per, xr.Dataset({
         "prior_mean": prior_mean, "prior_var": prior_var,
         **_coverage(per["covered_50"], 50), **_coverage(per["covered_90"], 90),
@@ -162,15 +186,19 @@ def summarise(config: StudyConfig, bins: int | None = None) -> xr.Dataset:
             _attrs("median posterior contraction over replicates", "1")),
         "bias": error.mean("replicate").assign_attrs(
             _attrs("mean of posterior mean minus truth")),
-        "bias_se": (error.std("replicate", ddof=1) / np.sqrt(n_ok)).assign_attrs(
+        "bias_se": (error.std("replicate", ddof=1) / np.sqrt(n_used)).assign_attrs(
             _attrs("standard error of the bias"))})], combine_attrs="override")
+    unconverged = np.flatnonzero(table["converged"].values == 0)
     study.attrs = {}
     study.attrs.update({
         "result_kind": "recovery_study", "scene": scene.name, "scene_kind": scene.kind,
         "scene_file": config.scene_path, "description": scene.description,
         "input_sha256": json.dumps(dict(config.input_sha256)),
         "n_replicates": config.n_replicates, "n_ok": n_ok,
-        "n_failed": config.n_replicates - n_ok, "base_seed": config.base_seed,
+        "n_failed": config.n_replicates - n_ok, "n_used": n_used,
+        "n_unconverged": int(unconverged.size),
+        "unconverged_replicates": json.dumps([int(i) for i in unconverged]),
+        "base_seed": config.base_seed,
         "sampler": json.dumps({**config.sampler, "cores": 1}),
         "sbc_draws": config.sbc_draws, "sbc_bins": bins, "prior_draws": PRIOR_DRAWS,
         "fixed": json.dumps(dict(config.fixed)),
@@ -204,6 +232,10 @@ def format_summary(study: xr.Dataset) -> str:
              f"{a['divergences_total']} divergences in {a['replicates_with_divergences']} "
              f"replicates, {a['simulation_failures_total']} simulation failures, median "
              f"{a['wall_seconds_median']:.1f} s per replicate",
+             *([f"left out of the aggregates, their sampler did not converge (R-hat > "
+                f"{STUCK_R_HAT} or over {STUCK_DIVERGENT_SHARE:.0%} of the draws divergent): "
+                f"replicates {', '.join(map(str, json.loads(a['unconverged_replicates'])))}; "
+                f"aggregates over {a['n_used']} replicates"] if a["n_unconverged"] else []),
              "convergence: {above_r_hat} calibrated replicates with R-hat > {r}, largest "
              "{r_hat_max:.3g}; {below_ess} with bulk ESS < {e}, smallest {ess_min:.0f}".format(
                  r=RHAT_MAX, e=ESS_MIN, **convergence_flags(study)),
