@@ -58,7 +58,7 @@ def fit(tests, iso, oed, spec, sampler):
     start = time.perf_counter()
     prog = tx.programme(tests, iso, oed)
     model = tx.build_triaxial_model(prog, spec)
-    idata = tx.sample_triaxial(model, sampler, "pymc", tx.isotropic_fit(prog, spec))
+    idata = tx.sample_triaxial(model, sampler, "pymc", tx.triaxial_start(prog, spec))
     return idata, time.perf_counter() - start
 
 
