@@ -113,7 +113,9 @@ def test_likelihood_terms_are_the_residual_density_of_the_scaled_curve_with_exac
         terms = model.compile_fn(model.logp(vars=[model[f"{channel}_obs"]], sum=False)[0],
                                  inputs=model.value_vars, on_unused_input="ignore")(point)
         tau = np.exp(point[f"tau_{channel}_log__"])
-        sigma = np.exp(point[f"{tx.NOISE[channel]}_log__"])
+        (value,) = model.replace_rvs_by_values([model[tx.NOISE[channel]]])  # sigma / sqrt(ell)
+        sigma = model.compile_fn(value, inputs=model.value_vars,
+                                 on_unused_input="ignore")(point)
         ell = np.exp(point[f"{tx.CORRELATION[channel]}_log__"])
         expected = 0.0
         for t, test in enumerate(tests):

@@ -532,7 +532,10 @@ def test_noise_scale_is_the_largest_model_value_and_ar1_terms_are_the_joint_dens
         y = np.asarray(jax.jit(tx.make_forward(prog, spec))(x)[0])
         n = len(test)
         for channel, row, obs in (("q", 0, test.q_kPa), ("eps_v", 1, test.eps_v)):
-            sd = np.exp(point[f"{tx.NOISE[channel]}_log__"]) * np.max(np.abs(y[row, 0, :n]))
+            (value,) = model.replace_rvs_by_values([model[tx.NOISE[channel]]])
+            sigma = model.compile_fn(value, inputs=model.value_vars,
+                                     on_unused_input="ignore")(point)
+            sd = sigma * np.max(np.abs(y[row, 0, :n]))
             terms = _pointwise(model, f"{channel}_obs")(point)
             r = obs - y[row, 0, :n]
             if residuals == "iid":

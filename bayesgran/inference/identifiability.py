@@ -347,8 +347,9 @@ def identifiability_report(idata, names: Sequence[str], *,
     names : sequence of str
         The calibrated quantities (free parameters, noise sds, correlation lengths).
         A parameter sampled through another quantity (``posterior.attrs["sampled_as"]``,
-        JSON: N as e_lcl_ref, :mod:`bayesgran.inference.lcl`) enters the correlations as
-        that quantity, the contraction as itself.
+        JSON: N as e_lcl_ref, :mod:`bayesgran.inference.lcl`; an AR(1) residual sd as
+        ``<sd>_per_root_ell``, :mod:`bayesgran.inference.ou_scale`) enters the
+        correlations as that quantity, the contraction as itself.
     uninformed : sequence of Finding
         The validate-time findings of :func:`uninformed_parameters`.
     correlation_threshold, contraction_threshold : float

@@ -40,8 +40,8 @@ import numpy as np
 
 from ..errors import SceneError
 
-__all__ = ["ALLOWED_DISTS", "CONSTITUTIVE_PRIORS", "default_priors", "draw_prior", "make_prior",
-           "prior_rule"]
+__all__ = ["ALLOWED_DISTS", "CONSTITUTIVE_PRIORS", "check_prior", "default_priors", "draw_prior",
+           "make_prior", "prior_rule"]
 
 ALLOWED_DISTS = {
     "LogNormal": ("mu", "sigma"), "Normal": ("mu", "sigma"), "HalfNormal": ("sigma",),
@@ -92,6 +92,16 @@ def make_prior(name: str, spec: dict, dims=None, source: str | None = None):
     """Create the PyMC random variable ``name`` from a prior spec (inside a model context)."""
     import pymc as pm
 
+    dist, spec = check_prior(name, spec, source)
+    # np.float64: PyTensor would make a float32 constant of a Python float that float32
+    # holds exactly (1.5), costing ~1e-8 in the log-density
+    return getattr(pm, dist)(name, **{k: np.float64(v) for k, v in spec.items()}, dims=dims)
+
+
+def check_prior(name: str, spec: Mapping, source: str | None = None) -> tuple[str, dict]:
+    """``(dist, arguments)`` of the prior spec of ``name``; SceneError (key
+    ``priors.<name>``) for an unknown family, missing or extra arguments, or a value
+    outside its support."""
     spec = dict(spec)
     dist = spec.pop("dist", None)
     key = f"priors.{name}"
@@ -109,9 +119,7 @@ def make_prior(name: str, spec: dict, dims=None, source: str | None = None):
     broken = prior_rule(dist, spec)
     if broken:
         raise SceneError(broken[1], source, f"{key}.{broken[0]}")
-    # np.float64: PyTensor would make a float32 constant of a Python float that float32
-    # holds exactly (1.5), costing ~1e-8 in the log-density
-    return getattr(pm, dist)(name, **{k: np.float64(v) for k, v in spec.items()}, dims=dims)
+    return dist, spec
 
 
 CONSTITUTIVE_PRIORS = {

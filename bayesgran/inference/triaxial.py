@@ -62,6 +62,9 @@ one noise sd, which biased the sds low). Residuals (``TriaxialSpec.residuals``):
   grouped by test sums them. (PyMC's own posterior predictive of these nodes would
   condition on the observed neighbours: replicated curves come from
   :func:`predict_paths` / :func:`predict_at_points`, which draw OU paths.)
+  Dense records fix ``sigma^2 / ell`` rather than sigma and ell (a ridge, r = 0.96-0.97
+  on Dobrany sand), so each sd is sampled as ``sigma / sqrt(ell)`` under the same prior
+  (:mod:`bayesgran.inference.ou_scale`); ``sigma_*`` are deterministics.
 
 Test effects (``TriaxialSpec.test_effects``). Under either residual model the model
 curve of test j and channel c can be scaled by a factor of its own,
@@ -131,6 +134,7 @@ from ..constitutive.adaptive import simulate_programme_adaptive
 from ..errors import DataError, SceneError, SimulationError
 from ..interrupt import stop_sampling
 from .lcl import LCL_REFERENCE, lcl_intercept, reference_pressure, sampled_start, uses_reference
+from .ou_scale import per_root_ell_name, residual_sd
 from .priors import CONSTITUTIVE_PRIORS, make_prior
 from .residuals import (ar1_conditional, ar1_log_terms, normal_log_density, ou_path,
                         previous_points)
@@ -138,16 +142,14 @@ from .triaxial_spec import (CORRELATION, NOISE, NOISE_PARAMETERS, NUTS_SAMPLERS,
                             TriaxialSpec)
 
 __all__ = ["CORRELATION", "NOISE", "NUTS_SAMPLERS", "SCALE_FLOOR", "TEST_EFFECT",
-           "CountingNUTS", "Programme",
-           "ProgrammeOp", "TriaxialSpec", "add_triaxial_results", "build_triaxial_model",
-           "calibrate_triaxial", "centred_effects", "channel_scales", "contraction",
-           "failure_counts",
+           "CountingNUTS", "Programme", "ProgrammeOp", "TriaxialSpec",
+           "add_triaxial_results", "build_triaxial_model", "calibrate_triaxial",
+           "centred_effects", "channel_scales", "contraction", "failure_counts",
            "fisher_groups", "identification", "initial_void_ratios", "isotropic_fit",
            "laplace_covariance", "laplace_start", "lcl_reference", "make_forward",
-           "make_simulator",
-           "oedometer_k0", "predict_at_points", "predict_paths", "posterior_mean", "programme",
-           "read_truth", "sample_triaxial", "test_log_density", "triaxial_block",
-           "triaxial_coords", "triaxial_start"]
+           "make_simulator", "oedometer_k0", "posterior_mean", "predict_at_points",
+           "predict_paths", "programme", "read_truth", "sample_triaxial", "sampled_as",
+           "test_log_density", "triaxial_block", "triaxial_coords", "triaxial_start"]
 
 @dataclass(frozen=True, eq=False)
 class Programme:
@@ -590,12 +592,12 @@ def triaxial_block(prog: Programme, spec: TriaxialSpec, source=None, b_lambda: b
     for channel, sel, row in (("q", mask, 0), ("eps_v", mask & drained, 1),
                               ("u", mask & ~drained, 1)):
         if sel.any():
-            sigma = make_prior(NOISE[channel], priors[NOISE[channel]], None, source)
+            ell = (make_prior(CORRELATION[channel], priors[CORRELATION[channel]], None, source)
+                   if spec.residuals == "ar1" else None)
+            sigma, _ = residual_sd(NOISE[channel], priors[NOISE[channel]], ell, source)
             test_of_point = np.nonzero(sel)[0]
             sd = sigma * scales[row][test_of_point]
             observed = (prog.q if row == 0 else prog.second)[sel]
-            ell = (make_prior(CORRELATION[channel], priors[CORRELATION[channel]], None, source)
-                   if spec.residuals == "ar1" else None)
             curve = y[row][sel]
             if spec.test_effects:
                 beta = _test_effect(channel, sel.any(axis=1), priors, source)
@@ -1419,8 +1421,19 @@ def add_triaxial_results(idata, model, prog: Programme, spec: TriaxialSpec, rand
         truth=json.dumps(dict(truth)) if truth else "")
     p_ref = lcl_reference(prog, spec)
     if p_ref is not None:
-        idata.posterior.attrs.update(sampled_as=json.dumps({"N": LCL_REFERENCE}),
-                                     p_lcl_ref_kPa=p_ref)
+        idata.posterior.attrs.update(p_lcl_ref_kPa=p_ref)
+    sampled = sampled_as(model, p_ref)
+    if sampled:
+        idata.posterior.attrs.update(sampled_as=json.dumps(sampled))
+
+
+def sampled_as(model, p_ref: float | None) -> dict[str, str]:
+    """The parameters of a triaxial ``model`` sampled through another quantity: N as
+    ``e_lcl_ref`` where ``p_ref`` (kPa) is not None (:mod:`~bayesgran.inference.lcl`), a
+    residual sd as ``<sd>_per_root_ell`` (:mod:`~bayesgran.inference.ou_scale`)."""
+    out = {n: per_root_ell_name(n) for n in NOISE.values()
+           if per_root_ell_name(n) in model.named_vars}
+    return out | ({"N": LCL_REFERENCE} if p_ref is not None else {})
 
 
 # --- which tests identify which parameter ---------------------------------------------

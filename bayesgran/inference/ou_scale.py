@@ -1,0 +1,70 @@
+"""The sd of an AR(1) residual sampled through ``sigma / sqrt(ell)``.
+
+An Ornstein-Uhlenbeck residual of sd sigma and correlation length ell, recorded densely
+on a fixed strain range, fixes ``sigma^2 / ell`` (its increments have variance
+``2 sigma^2 h / ell`` over a strain step h << ell) and fixes sigma and ell each only
+through the record's length and the prior (Zhang 2004, J. Am. Stat. Assoc. 99, 250-261,
+for the Matern family; the exponential kernel is its nu = 1/2 member). In the sampled
+space (ln sigma, ln ell) the posterior is then a ridge along ``d ln sigma = d ln ell / 2``
+(measured on Dobrany sand, 4 x 500 draws: r = +0.964 for q, +0.972 for eps_v, against
+r = +0.13 between ln(sigma^2 / ell) and ln ell).
+
+So with ``"ar1"`` residuals the model samples ell and ``w = sigma / sqrt(ell)``
+(``<sigma name>_per_root_ell``). Given ell, ``sigma = sqrt(ell) w`` is a change of
+scale, and the prior families used for the sds are scale families, so w has the same
+family with its scale divided by sqrt(ell):
+
+    HalfNormal(s)       ->  w | ell ~ HalfNormal(s / sqrt(ell))
+    LogNormal(mu, s)    ->  w | ell ~ LogNormal(mu - ln(ell) / 2, s)
+
+The joint prior of (sigma, ell) is the one written in the scene, and so is the
+posterior; ``sigma`` is a deterministic of the result. A prior of another family keeps
+sigma sampled as it is.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from .priors import check_prior, make_prior
+
+__all__ = ["RESCALED_FAMILIES", "per_root_ell_name", "residual_sd", "rescaled"]
+
+RESCALED_FAMILIES = ("HalfNormal", "LogNormal")
+"""Prior families of a residual sd that are sampled through sigma / sqrt(ell)."""
+
+
+def per_root_ell_name(sigma_name: str) -> str:
+    """Name of the sampled ``sigma / sqrt(ell)`` of the sd ``sigma_name``."""
+    return f"{sigma_name}_per_root_ell"
+
+
+def rescaled(prior: Mapping[str, float], ell, xp=np) -> dict:
+    """The prior of ``w = sigma / sqrt(ell)`` given ell, for a ``prior`` of sigma of one of
+    :data:`RESCALED_FAMILIES` (``xp``: the namespace of ``ell``)."""
+    if prior["dist"] == "HalfNormal":
+        return {"dist": "HalfNormal", "sigma": prior["sigma"] / xp.sqrt(ell)}
+    return {"dist": "LogNormal", "mu": prior["mu"] - 0.5 * xp.log(ell),
+            "sigma": prior["sigma"]}
+
+
+def residual_sd(name: str, prior: Mapping[str, float], ell, source=None):
+    """Inside a PyMC model: the residual sd ``name`` with prior ``prior``; with a
+    correlation length ``ell`` (a model variable, or None for independent residuals) and a
+    prior of :data:`RESCALED_FAMILIES`, sampled as ``w`` (module docstring) and returned as
+    the deterministic ``name``. Returns ``(sd, sampled_as)``: ``sampled_as`` the name of
+    the sampled variable, or None where the sd is sampled as it is."""
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    if ell is None or prior.get("dist") not in RESCALED_FAMILIES:
+        return make_prior(name, prior, None, source), None
+    dist, args = check_prior(name, prior, source)
+    w_name = per_root_ell_name(name)
+    conditional = rescaled({"dist": dist, **{k: np.float64(v) for k, v in args.items()}},
+                           ell, pt)
+    dist = conditional.pop("dist")
+    w = getattr(pm, dist)(w_name, **conditional)
+    return pm.Deterministic(name, w * pt.sqrt(ell)), w_name
