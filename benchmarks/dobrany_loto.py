@@ -9,7 +9,11 @@ channel, ``TriaxialSpec.test_effects``) and each triaxial test k:
 2. predict test k at its recorded axial strains (its e at the start of shear and p0 are
    the lab's; the parameters are the posterior draws);
 3. coverage: the share of its measured points (q and eps_v) inside the 90 % posterior
-   predictive band (model + residual);
+   predictive band (model + residual), and what a calibrated band would give
+   (:func:`bayesgran.inference.band_check.band_coverage`: the same share for each
+   predictive replicate of the test, against the band of the other replicates; its mean
+   and 5-95 % range, and ``p_low``, the share of replicates covered as poorly or worse:
+   correlated residuals and a test effect make one test's share spread widely about 0.9);
 4. exact LOTO elpd of test k: ``log mean_s p(y_k | theta_s)``, with ``p`` the joint density
    of all its points under the residual model (for ar1 the Ornstein-Uhlenbeck density,
    which is not a product of the pointwise terms of iid noise; with test effects the
@@ -24,7 +28,7 @@ Output: reports/bench/dobrany_loto_<model>.json (per residual model) and
 dobrany_loto.md (the tables of both), and the posterior of every fit in
 reports/bench/dobrany_loto/ (``<model>_without_<test>.nc``, ``<model>_all.nc``).
 Usage: python benchmarks/dobrany_loto.py [--models iid,ar1,ar1_test] [--draws 300
---tune 300 --chains 2] [--skip-full | --full-only] [--table-only]
+--tune 300 --chains 2] [--skip-full | --full-only] [--table-only | --rescore]
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _benchutil import OUT_DIR, REPO, run_info, write_json, write_text
 
 from bayesgran.inference import triaxial as tx
+from bayesgran.inference.band_check import band_coverage
 from bayesgran.inference.store import write_netcdf
 from bayesgran.kinds import _triaxial_spec, load_data
 from bayesgran.scene import load_scene
@@ -68,18 +73,21 @@ def heldout_scores(idata, test, spec, n_draws: int) -> dict:
     pred = tx.predict_at_points(idata, prog, spec, n_draws=n_draws, seed=1)
     mask = prog.mask[0]
     out = {"points": int(mask.sum())}
-    inside = []
-    for channel, observed in (("q", prog.q[0]), ("second", prog.second[0])):
+    reps, observed = [], []
+    for channel, values in (("q", prog.q[0]), ("second", prog.second[0])):
         rep = np.asarray(pred[f"{channel}_rep"]).reshape(-1, *prog.mask.shape)[:, 0, mask]
-        lo, hi = np.quantile(rep, [0.05, 0.95], axis=0)
-        ok = (observed[mask] >= lo) & (observed[mask] <= hi)
-        inside.append(ok)
-        out[f"coverage90_{channel}"] = float(ok.mean())
+        out[f"coverage90_{channel}"] = band_coverage(rep, values[mask])["observed"]
         model_curve = np.asarray(pred[channel]).reshape(-1, *prog.mask.shape)[:, 0, mask]
         mlo, mhi = np.quantile(model_curve, [0.05, 0.95], axis=0)
-        out[f"model_band90_{channel}"] = float(((observed[mask] >= mlo)
-                                                 & (observed[mask] <= mhi)).mean())
-    out["coverage90"] = float(np.concatenate(inside).mean())
+        out[f"model_band90_{channel}"] = float(((values[mask] >= mlo)
+                                                 & (values[mask] <= mhi)).mean())
+        reps.append(rep)
+        observed.append(values[mask])
+    both = band_coverage(np.concatenate(reps, axis=1), np.concatenate(observed))
+    out["coverage90"] = both["observed"]
+    out["coverage90_reference"] = {"mean": both["reference_mean"],
+                                   "q05_q50_q95": both["reference_quantiles"],
+                                   "p_low": both["p_low"]}
     logdens = np.asarray(tx.test_log_density(idata, prog, spec, n_draws=n_draws))[:, 0]
     finite = np.isfinite(logdens)
     out["elpd"] = float(logsumexp(logdens[finite]) - np.log(finite.sum()))
@@ -99,13 +107,15 @@ def markdown(result: dict) -> str:
              f"Sampler: {result['sampler']}; predictive draws per held-out test: "
              f"{result['n_draws']}.", "",
              "| residuals | held-out test | points | 90 % band holds (q, eps_v, both) | "
+             "a calibrated band holds: mean, 5-95 % | p_low | "
              "model-curve band holds (q, eps_v) | elpd | fit s |",
-             "|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|"]
     for model, folds in result["loto"].items():
         for name, r in folds.items():
             lines.append(
                 f"| {model} | {name} | {r['points']} | {r['coverage90_q']:.2f}, "
                 f"{r['coverage90_second']:.2f}, **{r['coverage90']:.2f}** | "
+                f"{_reference(r)} | "
                 f"{r['model_band90_q']:.2f}, {r['model_band90_second']:.2f} | "
                 f"{r['elpd']:.1f} | {r['fit_seconds']:.0f} |")
     lines += ["", "| residuals | total LOTO elpd | mean 90 % coverage |", "|---|---|---|"]
@@ -128,6 +138,15 @@ def markdown(result: dict) -> str:
             f"{r.get('sampler', result['sampler'])}, {r.get('divergences', '-')}, "
             f"{r['fit_seconds']:.0f}" for r in result["full"].values()) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _reference(r: dict) -> str:
+    """The calibrated reference of a fold's coverage: mean, 5-95 % range | p_low."""
+    ref = r.get("coverage90_reference")
+    if ref is None:
+        return "- | -"
+    lo, _, hi = ref["q05_q50_q95"]
+    return f"{ref['mean']:.2f}, {lo:.2f}-{hi:.2f} | {ref['p_low']:.2f}"
 
 
 def _result_path(model: str) -> Path:
@@ -164,13 +183,41 @@ def main(argv=None) -> None:
                     help="run only the full fit; keep the model's held-out results")
     ap.add_argument("--table-only", action="store_true",
                     help="write dobrany_loto.md from the result files, run nothing")
+    ap.add_argument("--rescore", action="store_true",
+                    help="score the held-out tests again from the saved held-out posteriors "
+                         "(no sampling)")
     args = ap.parse_args(argv)
     if not args.table_only:
         for model in args.models.split(","):
-            run_model(model, args)
+            (rescore if args.rescore else run_model)(model, args)
     table = markdown(combined(tuple(MODELS)))
     write_text(OUT_DIR / "dobrany_loto.md", table)
     print(table)
+
+
+def _spec(scene, model: str):
+    residuals, test_effects = MODELS[model]
+    return dataclasses.replace(_triaxial_spec(scene), residuals=residuals,
+                               test_effects=test_effects)
+
+
+def rescore(model: str, args) -> None:
+    """The held-out scores of one residual model from its saved held-out posteriors."""
+    import json
+
+    from bayesgran._arviz import az
+
+    scene = load_scene(SCENE)
+    tests, _, _ = load_data(scene)
+    result = json.loads(_result_path(model).read_text())
+    for held in tests:
+        idata = az.from_netcdf(OUT_DIR / "dobrany_loto" / f"{model}_without_{held.name}.nc")
+        scores = heldout_scores(idata, held, _spec(scene, model), args.n_draws)
+        scores["fit_seconds"] = result["loto"][model][held.name]["fit_seconds"]
+        result["loto"][model][held.name] = scores
+        print(model, held.name, scores, flush=True)
+    result["n_draws"] = args.n_draws
+    write_json(_result_path(model), result)
 
 
 def run_model(model: str, args) -> None:
@@ -184,9 +231,7 @@ def run_model(model: str, args) -> None:
               "sampler": f"{sampler.chains} chains x {sampler.draws} draws after "
                          f"{sampler.tune} tuning steps", "n_draws": args.n_draws,
               "loto": {model: {}}, "full": {}}
-    residuals, test_effects = MODELS[model]
-    spec = dataclasses.replace(_triaxial_spec(scene), residuals=residuals,
-                               test_effects=test_effects)
+    spec = _spec(scene, model)
     if args.full_only and _result_path(model).is_file():
         import json
 
