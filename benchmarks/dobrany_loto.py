@@ -12,7 +12,8 @@ channel, ``TriaxialSpec.test_effects``) and each triaxial test k:
    predictive band (model + residual), and what a calibrated band would give
    (:func:`bayesgran.inference.band_check.band_coverage`: the same share for each
    predictive replicate of the test, against the band of the other replicates; its mean
-   and 5-95 % range, and ``p_low``, the share of replicates covered as poorly or worse:
+   and 5-95 % range, the share of them between 0.80 and 0.95, and ``p_low``, the share
+   of replicates covered as poorly or worse:
    correlated residuals and a test effect make one test's share spread widely about 0.9);
 4. exact LOTO elpd of test k: ``log mean_s p(y_k | theta_s)``, with ``p`` the joint density
    of all its points under the residual model (for ar1 the Ornstein-Uhlenbeck density,
@@ -85,9 +86,12 @@ def heldout_scores(idata, test, spec, n_draws: int) -> dict:
         observed.append(values[mask])
     both = band_coverage(np.concatenate(reps, axis=1), np.concatenate(observed))
     out["coverage90"] = both["observed"]
+    ref = both["reference"]
     out["coverage90_reference"] = {"mean": both["reference_mean"],
                                    "q05_q50_q95": both["reference_quantiles"],
-                                   "p_low": both["p_low"]}
+                                   "p_low": both["p_low"],
+                                   "share_in_80_95": float(np.mean((ref >= 0.8)
+                                                                   & (ref <= 0.95)))}
     logdens = np.asarray(tx.test_log_density(idata, prog, spec, n_draws=n_draws))[:, 0]
     finite = np.isfinite(logdens)
     out["elpd"] = float(logsumexp(logdens[finite]) - np.log(finite.sum()))
@@ -107,7 +111,7 @@ def markdown(result: dict) -> str:
              f"Sampler: {result['sampler']}; predictive draws per held-out test: "
              f"{result['n_draws']}.", "",
              "| residuals | held-out test | points | 90 % band holds (q, eps_v, both) | "
-             "a calibrated band holds: mean, 5-95 % | p_low | "
+             "a calibrated band holds: mean, 5-95 %, P(0.80-0.95) | p_low | "
              "model-curve band holds (q, eps_v) | elpd | fit s |",
              "|---|---|---|---|---|---|---|---|---|"]
     for model, folds in result["loto"].items():
@@ -146,7 +150,8 @@ def _reference(r: dict) -> str:
     if ref is None:
         return "- | -"
     lo, _, hi = ref["q05_q50_q95"]
-    return f"{ref['mean']:.2f}, {lo:.2f}-{hi:.2f} | {ref['p_low']:.2f}"
+    return (f"{ref['mean']:.2f}, {lo:.2f}-{hi:.2f}, {ref['share_in_80_95']:.2f} | "
+            f"{ref['p_low']:.2f}")
 
 
 def _result_path(model: str) -> Path:
