@@ -22,7 +22,8 @@ ELL = {"dist": "LogNormal", "mu": float(np.log(0.02)), "sigma": 1.0}
 def _model(prior, ell_prior=ELL):
     with pm.Model() as model:
         ell = pm.LogNormal("ell_q", mu=ell_prior["mu"], sigma=ell_prior["sigma"])
-        sd, sampled = residual_sd("sigma_q", prior, ell)
+        sd = residual_sd("sigma_q", prior, ell)
+    sampled = per_root_ell_name("sigma_q") if per_root_ell_name("sigma_q") in model else None
     return model, sd, sampled
 
 
@@ -61,8 +62,8 @@ def test_other_families_and_iid_residuals_keep_sigma_sampled_as_it_is():
     model, _, sampled = _model(gamma)
     assert sampled is None and "sigma_q" in {v.name for v in model.free_RVs}
     with pm.Model() as iid:
-        _, sampled = residual_sd("sigma_q", PRIORS[0], None)
-    assert sampled is None and "sigma_q" in {v.name for v in iid.free_RVs}
+        residual_sd("sigma_q", PRIORS[0], None)
+    assert {v.name for v in iid.free_RVs} == {"sigma_q"}
 
 
 def test_a_bad_prior_is_refused_as_written_in_the_scene():

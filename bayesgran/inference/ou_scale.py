@@ -7,7 +7,7 @@ through the record's length and the prior (Zhang 2004, J. Am. Stat. Assoc. 99, 2
 for the Matern family; the exponential kernel is its nu = 1/2 member). In the sampled
 space (ln sigma, ln ell) the posterior is then a ridge along ``d ln sigma = d ln ell / 2``
 (measured on Dobrany sand, 4 x 500 draws: r = +0.964 for q, +0.972 for eps_v, against
-r = +0.13 between ln(sigma^2 / ell) and ln ell).
+r = +0.13 between ln(sigma^2 / ell) and ln ell for eps_v).
 
 So with ``"ar1"`` residuals the model samples ell and ``w = sigma / sqrt(ell)``
 (``<sigma name>_per_root_ell``). Given ell, ``sigma = sqrt(ell) w`` is a change of
@@ -20,6 +20,11 @@ family with its scale divided by sqrt(ell):
 The joint prior of (sigma, ell) is the one written in the scene, and so is the
 posterior; ``sigma`` is a deterministic of the result. A prior of another family keeps
 sigma sampled as it is.
+
+Measured on ``models/dobrany_triaxial.toml`` (AR(1) with test effects, 2 x 150 draws,
+same seed, one run each, side by side): r(ln w, ln ell) = -0.21 (q) and +0.32 (eps_v);
+bulk ESS of e_cs_ref, M, n 78, 98, 101 -> 298, 211, 176, of tau_q 75 -> 118, of the sds
+and ells 339-363 -> 252-286; 0 divergences both; 649 s -> 673 s.
 """
 
 from __future__ import annotations
@@ -53,18 +58,16 @@ def rescaled(prior: Mapping[str, float], ell, xp=np) -> dict:
 def residual_sd(name: str, prior: Mapping[str, float], ell, source=None):
     """Inside a PyMC model: the residual sd ``name`` with prior ``prior``; with a
     correlation length ``ell`` (a model variable, or None for independent residuals) and a
-    prior of :data:`RESCALED_FAMILIES`, sampled as ``w`` (module docstring) and returned as
-    the deterministic ``name``. Returns ``(sd, sampled_as)``: ``sampled_as`` the name of
-    the sampled variable, or None where the sd is sampled as it is."""
+    prior of :data:`RESCALED_FAMILIES`, sampled as :func:`per_root_ell_name` (module
+    docstring) and returned as the deterministic ``name``."""
     import pymc as pm
     import pytensor.tensor as pt
 
     if ell is None or prior.get("dist") not in RESCALED_FAMILIES:
-        return make_prior(name, prior, None, source), None
+        return make_prior(name, prior, None, source)
     dist, args = check_prior(name, prior, source)
-    w_name = per_root_ell_name(name)
     conditional = rescaled({"dist": dist, **{k: np.float64(v) for k, v in args.items()}},
                            ell, pt)
     dist = conditional.pop("dist")
-    w = getattr(pm, dist)(w_name, **conditional)
-    return pm.Deterministic(name, w * pt.sqrt(ell)), w_name
+    w = getattr(pm, dist)(per_root_ell_name(name), **conditional)
+    return pm.Deterministic(name, w * pt.sqrt(ell))

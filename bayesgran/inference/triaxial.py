@@ -594,7 +594,7 @@ def triaxial_block(prog: Programme, spec: TriaxialSpec, source=None, b_lambda: b
         if sel.any():
             ell = (make_prior(CORRELATION[channel], priors[CORRELATION[channel]], None, source)
                    if spec.residuals == "ar1" else None)
-            sigma, _ = residual_sd(NOISE[channel], priors[NOISE[channel]], ell, source)
+            sigma = residual_sd(NOISE[channel], priors[NOISE[channel]], ell, source)
             test_of_point = np.nonzero(sel)[0]
             sd = sigma * scales[row][test_of_point]
             observed = (prog.q if row == 0 else prog.second)[sel]
