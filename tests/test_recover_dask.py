@@ -24,7 +24,7 @@ from bayesgran.cli import main
 from bayesgran.kinds import load_data
 from bayesgran.report.study import read_study
 from bayesgran.scene import load_scene
-from bayesgran.study import draw_truth, run_replicate, run_study
+from bayesgran.study import draw_truth, run_replicate, run_study, summary
 from bayesgran.study.replicate import read_replicate, replicate_seeds, study_scene
 from bayesgran.study.runner import configure
 
@@ -62,16 +62,25 @@ def test_small_study_on_two_local_workers(tmp_path):
     assert study.attrs["result_kind"] == "recovery_study" and study.attrs["n_ok"] == 4
     assert list(study["parameter"].values) == ["lambda_p", "kappa_p", "concentration"]
     np.testing.assert_array_equal(study["truth"].values, _seeded_truths(config))
-    # the aggregates are the per-replicate numbers, recomputed here from the raw draws
+    # the aggregates are the per-replicate numbers, recomputed here from the raw draws,
+    # over the replicates whose sampler converged (at 2 x 60 draws some do not: R-hat
+    # 1.13-1.18 with bulk ESS ~10 on this seed)
+    used = study["used"] == 1
+    rule = ((study["r_hat_max"] <= summary.STUCK_R_HAT)
+            & (study["divergences"] <= summary.STUCK_DIVERGENT_SHARE * 2 * 60))
+    assert (used == rule).all() and used.any()
     rank = (study["sbc_draws"] < study["truth"]).sum("sbc_draw")
     assert rank.values.min() >= 0 and rank.values.max() <= 19
-    np.testing.assert_array_equal(study["rank"].values, rank.values)
+    np.testing.assert_array_equal(study["rank"].values, rank.where(used).values)
     q = study["post_quantile"]
     hit = (q.sel(quantile=0.05) <= study["truth"]) & (study["truth"] <= q.sel(quantile=0.95))
-    np.testing.assert_allclose(study["coverage_90"].values, hit.mean("replicate").values)
+    np.testing.assert_allclose(study["coverage_90"].values,
+                               hit.where(used).mean("replicate").values)
     np.testing.assert_allclose(study["contraction"].values,
-                               1 - study["post_var"].values / study["prior_var"].values)
-    assert study["rank_counts"].sum("rank_bin").values.tolist() == [4, 4, 4]
+                               (1 - study["post_var"] / study["prior_var"]).where(used).values)
+    n_used = int(used.sum())
+    assert study.attrs["n_used"] == n_used
+    assert study["rank_counts"].sum("rank_bin").values.tolist() == [n_used] * 3
     for name in ("truth", "coverage_90", "sbc_pvalue", "wall_seconds", "divergences"):
         assert "units" in study[name].attrs and "long_name" in study[name].attrs
     # a replicate re-run alone, in this process, gives the same truth, data and draws
