@@ -75,8 +75,9 @@ def _table(config: StudyConfig) -> xr.Dataset:
         failed=("replicate", failed.astype(np.int8),
                 {"long_name": "calibration failed (1) or ran (0)", "units": "1"}),
         converged=("replicate", (~stuck).astype(np.int8),
-                   {"long_name": f"sampler converged (0: R-hat > {STUCK_R_HAT} or more than "
-                                 f"{STUCK_DIVERGENT_SHARE:.0%} of the draws divergent)",
+                   {"long_name": f"0: the sampler ran and did not converge (R-hat > "
+                                 f"{STUCK_R_HAT} or more than {STUCK_DIVERGENT_SHARE:.0%} of "
+                                 "the draws divergent)",
                     "units": "1"}),
         used=("replicate", (~failed & ~stuck).astype(np.int8),
               {"long_name": "in the aggregates: calibrated and converged", "units": "1"}),
