@@ -74,17 +74,18 @@ def heldout_scores(idata, test, spec, n_draws: int) -> dict:
     pred = tx.predict_at_points(idata, prog, spec, n_draws=n_draws, seed=1)
     mask = prog.mask[0]
     out = {"points": int(mask.sum())}
+    channels = (("q", prog.q[0]), ("second", prog.second[0]))
     reps, observed = [], []
-    for channel, values in (("q", prog.q[0]), ("second", prog.second[0])):
-        rep = np.asarray(pred[f"{channel}_rep"]).reshape(-1, *prog.mask.shape)[:, 0, mask]
-        out[f"coverage90_{channel}"] = band_coverage(rep, values[mask])["observed"]
+    for channel, values in channels:
+        reps.append(np.asarray(pred[f"{channel}_rep"]).reshape(-1, *prog.mask.shape)[:, 0, mask])
+        observed.append(values[mask])
         model_curve = np.asarray(pred[channel]).reshape(-1, *prog.mask.shape)[:, 0, mask]
         mlo, mhi = np.quantile(model_curve, [0.05, 0.95], axis=0)
         out[f"model_band90_{channel}"] = float(((values[mask] >= mlo)
                                                  & (values[mask] <= mhi)).mean())
-        reps.append(rep)
-        observed.append(values[mask])
     both = band_coverage(np.concatenate(reps, axis=1), np.concatenate(observed))
+    for (channel, _), inside in zip(channels, np.split(both["inside"], [mask.sum()])):
+        out[f"coverage90_{channel}"] = float(inside.mean())
     out["coverage90"] = both["observed"]
     ref = both["reference"]
     out["coverage90_reference"] = {"mean": both["reference_mean"],

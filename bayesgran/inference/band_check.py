@@ -36,16 +36,15 @@ def _quantile_without_each(values, level: float) -> np.ndarray:
     order = np.argsort(values, axis=0)
     ordered = np.take_along_axis(values, order, axis=0)
     rank = np.empty_like(order)
-    np.put_along_axis(rank, order, np.arange(n)[:, None] * np.ones_like(order), axis=0)
+    np.put_along_axis(rank, order, np.broadcast_to(np.arange(n)[:, None], order.shape), axis=0)
     h = level * (n - 2)                      # position among the n - 1 others
     k = int(np.floor(h))
-    frac = h - k
 
-    def other(j):                            # the j-th smallest of the others
-        return np.where(j < rank, ordered[min(j, n - 1)], ordered[min(j + 1, n - 1)])
+    def other(j):                            # the j-th smallest of the others (j <= n - 2)
+        return np.where(j < rank, ordered[j], ordered[j + 1])
 
     low = other(k)
-    return low + frac * (other(min(k + 1, n - 2)) - low)
+    return low + (h - k) * (other(min(k + 1, n - 2)) - low)
 
 
 def band_coverage(replicates, observed, prob: float = 0.9) -> dict:
@@ -64,7 +63,8 @@ def band_coverage(replicates, observed, prob: float = 0.9) -> dict:
     Returns
     -------
     dict
-        ``observed``: share of the measured points inside the band of all replicates;
+        ``observed``: share of the measured points inside the band of all replicates
+        (``inside``: whether each is);
         ``reference``: (draws,) share of each replicate's points inside the band of the
         others; ``p_low``: share of the reference at or below the observed share;
         ``reference_mean`` and ``reference_quantiles`` (5, 50, 95 %).
@@ -76,10 +76,11 @@ def band_coverage(replicates, observed, prob: float = 0.9) -> dict:
                          f"observed points, got {rep.shape}")
     q = [(1 - prob) / 2, (1 + prob) / 2]
     lo, hi = np.quantile(rep, q, axis=0)
-    share = float(_inside(obs, lo, hi).mean())
+    inside = _inside(obs, lo, hi)
+    share = float(inside.mean())
     lo_s, hi_s = (_quantile_without_each(rep, level) for level in q)
     reference = _inside(rep, lo_s, hi_s).mean(axis=1)
-    return {"observed": share, "reference": reference,
+    return {"observed": share, "inside": inside, "reference": reference,
             "p_low": float(np.mean(reference <= share)),
             "reference_mean": float(reference.mean()),
             "reference_quantiles": np.quantile(reference, [0.05, 0.5, 0.95]).tolist()}

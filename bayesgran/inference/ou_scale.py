@@ -46,13 +46,13 @@ def per_root_ell_name(sigma_name: str) -> str:
     return f"{sigma_name}_per_root_ell"
 
 
-def rescaled(prior: Mapping[str, float], ell, xp=np) -> dict:
-    """The prior of ``w = sigma / sqrt(ell)`` given ell, for a ``prior`` of sigma of one of
-    :data:`RESCALED_FAMILIES` (``xp``: the namespace of ``ell``)."""
-    if prior["dist"] == "HalfNormal":
-        return {"dist": "HalfNormal", "sigma": prior["sigma"] / xp.sqrt(ell)}
-    return {"dist": "LogNormal", "mu": prior["mu"] - 0.5 * xp.log(ell),
-            "sigma": prior["sigma"]}
+def rescaled(dist: str, args: Mapping[str, float], ell, xp=np) -> dict:
+    """The arguments of the prior of ``w = sigma / sqrt(ell)`` given ell (same family
+    ``dist``, one of :data:`RESCALED_FAMILIES`), from those of sigma's prior (``xp``: the
+    namespace of ``ell``)."""
+    if dist == "HalfNormal":
+        return {"sigma": args["sigma"] / xp.sqrt(ell)}
+    return {"mu": args["mu"] - 0.5 * xp.log(ell), "sigma": args["sigma"]}
 
 
 def residual_sd(name: str, prior: Mapping[str, float], ell, source=None):
@@ -66,8 +66,6 @@ def residual_sd(name: str, prior: Mapping[str, float], ell, source=None):
     if ell is None or prior.get("dist") not in RESCALED_FAMILIES:
         return make_prior(name, prior, None, source)
     dist, args = check_prior(name, prior, source)
-    conditional = rescaled({"dist": dist, **{k: np.float64(v) for k, v in args.items()}},
-                           ell, pt)
-    dist = conditional.pop("dist")
+    conditional = rescaled(dist, {k: np.float64(v) for k, v in args.items()}, ell, pt)
     w = getattr(pm, dist)(per_root_ell_name(name), **conditional)
     return pm.Deterministic(name, w * pt.sqrt(ell))
