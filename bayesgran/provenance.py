@@ -3,9 +3,10 @@
 :func:`provenance` collects, as flat NetCDF-safe attributes (str or int): the scene
 file (path, full TOML text, sha256), the path and sha256 of every data file the scene
 reads, the random seeds, the versions of bayesgran, Python and the libraries the
-result depends on (the optional JAX and Dask ones only when installed), the platform,
-the command line and its working directory, the host's core count and the UTC start
-time of the run. Versions are read from the installed package metadata, so nothing is
+result depends on (the optional JAX and Dask ones only when installed), the sha256 of
+bayesgran's own source (:func:`source_sha256`: the version number stays the same from
+commit to commit, the source does not), the platform, the command line and its working
+directory, the host's core count and the UTC start time of the run. Versions are read from the installed package metadata, so nothing is
 imported: a PSD-only run does not load JAX or Dask to record that they are there.
 
 :func:`stamp` writes it on an ``arviz.InferenceData`` (all of it on ``posterior``, a
@@ -16,6 +17,7 @@ completed. :func:`read_provenance` gets it back.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.metadata
 import os
@@ -31,7 +33,8 @@ import xarray as xr
 
 from . import __version__
 
-__all__ = ["PREFIX", "provenance", "read_provenance", "sha256_file", "stamp", "utc_iso"]
+__all__ = ["PREFIX", "provenance", "read_provenance", "sha256_file", "source_sha256", "stamp",
+           "utc_iso"]
 
 PREFIX = "prov_"
 """Prefix of the provenance attributes in a result file (``prov_scene_sha256``, ...)."""
@@ -39,7 +42,8 @@ PREFIX = "prov_"
 _LIBRARIES = ("numpy", "scipy", "pymc", "pytensor", "arviz", "xarray", "netCDF4",
               "matplotlib")
 _OPTIONAL = ("jax", "jaxlib", "numpyro", "blackjax", "dask", "distributed")
-_SHORT = ("scene_file", "scene_sha256", "version_bayesgran", "started_utc", "ended_utc")
+_SHORT = ("scene_file", "scene_sha256", "version_bayesgran", "source_sha256_bayesgran",
+          "started_utc", "ended_utc")
 _SHORT_PREFIXES = ("data_file_", "data_sha256_", "seed_")
 
 
@@ -49,6 +53,20 @@ def sha256_file(path) -> str:
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
             digest.update(block)
+    return digest.hexdigest()
+
+
+@functools.cache
+def source_sha256(root=None) -> str:
+    """Hex sha256 of a package's Python source: every ``*.py`` file under ``root``
+    (default: the installed bayesgran package), its relative path and bytes, in path
+    order: the files on disk when a process first asks (cached). Two results with the
+    same hash were computed by the same code."""
+    root = Path(__file__).parent if root is None else Path(root)
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+        digest.update(path.read_bytes() + b"\0")
     return digest.hexdigest()
 
 
@@ -74,6 +92,7 @@ def _scene_files(scene) -> dict[str, Path]:
 
 def _versions() -> dict[str, str]:
     versions = {"version_bayesgran": __version__,
+                "source_sha256_bayesgran": source_sha256(),
                 "version_python": platform.python_version()}
     versions.update({f"version_{name}": importlib.metadata.version(name)
                      for name in _LIBRARIES})
@@ -114,7 +133,8 @@ def provenance(scene=None, *, seeds=None, data_files=None, argv=None,
     dict of str to str or int
         Keys without the file prefix :data:`PREFIX`: ``scene_file``, ``scene_toml``,
         ``scene_sha256``, ``data_file_<role>``, ``data_sha256_<role>``,
-        ``seed_<name>``, ``version_<package>`` (``version_python`` too), ``platform``,
+        ``seed_<name>``, ``version_<package>`` (``version_python`` too),
+        ``source_sha256_bayesgran``, ``platform``,
         ``command`` and the ``working_dir`` it ran in, ``cpu_count`` (cores of the host)
         and ``started_utc``.
     """

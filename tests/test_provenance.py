@@ -23,7 +23,7 @@ import xarray as xr
 from bayesgran import __version__
 from bayesgran._arviz import az
 from bayesgran.inference.store import read_netcdf, write_netcdf
-from bayesgran.provenance import PREFIX, provenance, read_provenance, stamp
+from bayesgran.provenance import PREFIX, provenance, read_provenance, source_sha256, stamp
 from bayesgran.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -105,6 +105,24 @@ def test_versions_are_those_of_the_installed_distributions():
             assert f"version_{name}" not in prov, name
 
 
+def test_the_source_hash_is_of_every_python_file_path_and_content(tmp_path):
+    def tree(files):
+        root = tmp_path / str(len(list(tmp_path.iterdir())))
+        for name, text in files.items():
+            (root / name).parent.mkdir(parents=True, exist_ok=True)
+            (root / name).write_text(text)
+        return source_sha256(root)
+
+    base = {"a.py": "x = 1\n", "sub/b.py": "y = 2\n"}
+    expected = hashlib.sha256(b"a.py\0x = 1\n\0sub/b.py\0y = 2\n\0").hexdigest()
+    assert tree(base) == expected
+    assert tree({**base, "notes.txt": "not source"}) == expected     # only *.py
+    assert tree({**base, "a.py": "x = 2\n"}) != expected            # one byte changed
+    assert tree({"c.py": "x = 1\n", "sub/b.py": "y = 2\n"}) != expected  # renamed
+    package = Path(__import__("bayesgran").__file__).parent
+    assert provenance()["source_sha256_bayesgran"] == source_sha256(package)
+
+
 def test_optional_packages_not_installed_are_left_out(monkeypatch):
     real = importlib.metadata.version
 
@@ -157,6 +175,7 @@ def test_stamped_result_round_trips_through_netcdf(tmp_path):
         assert attrs[f"{PREFIX}data_sha256_data"] == prov["data_sha256_data"], group
         assert attrs[f"{PREFIX}seed_sampler"] == 2020, group
         assert attrs[f"{PREFIX}version_bayesgran"] == __version__, group
+        assert attrs[f"{PREFIX}source_sha256_bayesgran"] == source_sha256(), group
     assert f"{PREFIX}scene_toml" not in back.observed_data.attrs  # short form only
 
 

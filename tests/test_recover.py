@@ -346,6 +346,42 @@ def test_a_replicate_whose_sampler_is_stuck_is_named_and_left_out(tmp_path, monk
     assert page.count("not converged, left out") == 1
 
 
+def test_replicates_of_another_source_version_are_named(tmp_path, monkeypatch):
+    from bayesgran import provenance as prov
+    from bayesgran.study import runner
+
+    config = _config(tmp_path / "study", n=4, sbc_draws=19)
+    for i in range(4):
+        _stub(monkeypatch, config)
+        if i < 2:  # as if run before an edit of the package
+            monkeypatch.setattr(prov, "source_sha256", lambda: "ab" * 32)
+        replicate.run_replicate(config, i)
+        monkeypatch.undo()
+    current = prov.source_sha256()
+    assert runner._other_sources(config, [3], current) == [0, 1]
+    assert runner._other_sources(config, [0, 1], current) == []
+    assert runner._other_sources(config, [0, 1], "ab" * 32) == [2, 3]
+    _stub(monkeypatch, config)
+    study = summary.summarise(config)
+    assert list(study["source"].values) == ["ab" * 32] * 2 + [current] * 2
+    assert summary.source_versions(study) == {"ab" * 6: [0, 1], current[:12]: [2, 3]}
+    text = summary.format_summary(study)
+    assert (f"2 versions of the bayesgran source ({'ab' * 6}: replicates 0, 1; "
+            f"{current[:12]}: replicates 2, 3)") in text
+    page = build_study_report(study, tmp_path / "report").read_text()
+    assert '<p class="flag">The replicates ran under 2 versions' in page
+    monkeypatch.undo()
+    config = _config(tmp_path / "one", n=2, sbc_draws=19)  # one version: no warning
+    _stub(monkeypatch, config)
+    for i in range(2):
+        replicate.run_replicate(config, i)
+    study = summary.summarise(config)
+    assert summary.mixed_sources(study.attrs) == ""
+    assert "versions of the bayesgran source" not in summary.format_summary(study)
+    page = build_study_report(study, tmp_path / "report_one").read_text()
+    assert f"{current[:12]} (replicates 0, 1)" in page and "versions of the" not in page
+
+
 def test_a_study_summary_without_the_used_flag_is_refused_with_the_remedy(tmp_path):
     import xarray as xr
     path = tmp_path / "study.nc"

@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 from ..errors import BayesgranError
 from ..inference.store import atomic_write_text
 from ..study.sbc import expected_band
-from ..study.summary import convergence_flags
+from ..study.summary import convergence_flags, mixed_sources
 from ._html import Figures, Sections, cell, num, table
 from .provenance import provenance_section
 from .results import ESS_MIN, RHAT_MAX
@@ -187,6 +187,9 @@ def _facts_table(study: xr.Dataset) -> str:
              ("truths", "prior draws" + (f"; fixed {a['fixed']}" if a["fixed"] != "{}" else "")),
              ("sampler (per replicate)", a["sampler"]), ("base seed", a["base_seed"]),
              ("SBC", f"{a['sbc_draws']} thinned posterior draws, {a['sbc_bins']} bins"),
+             ("bayesgran source (sha256, first 12 digits)",
+              ", ".join(f"{k} (replicates {', '.join(map(str, v))})" for k, v in
+                        json.loads(a.get("source_versions", "{}")).items()) or "not recorded"),
              ("divergences", f"{a['divergences_total']} in {a['replicates_with_divergences']} "
                              "replicates"),
              ("simulation failures", a["simulation_failures_total"]),
@@ -273,7 +276,10 @@ def build_study_report(study, out_dir, title: str | None = None) -> Path:
     caveat = ("" if not fixed else
               "<p>Some parameters were held fixed, so the truths are not prior draws: "
               "ranks need not be uniform even for a calibrated posterior.</p>")
-    parts = [sections.h2("summary", "Parameters") + _parameter_table(study)]
+    mixed = mixed_sources(study.attrs)
+    parts = [sections.h2("summary", "Parameters")
+             + (f'<p class="flag">{escape(mixed[0].upper() + mixed[1:])}.</p>' if mixed else "")
+             + _parameter_table(study)]
     if study.attrs["n_used"]:
         parts += _figure_sections(study, sections, figs, caveat)
     else:

@@ -5,7 +5,11 @@ seed, sampler overrides, SBC draws, fixed parameters), ``replicates/rep_NNNNN.nc
 (one per finished replicate, written by the worker that ran it) and, at the end,
 ``study.nc`` (:func:`bayesgran.study.summary.summarise`). An existing study folder
 is refused unless the run resumes it (``resume``: the manifest must match; every
-replicate whose file reads back is skipped) or starts it over (``force``).
+replicate whose file reads back is skipped) or starts it over (``force``). A resumed
+session warns when finished replicates ran under another bayesgran source (each
+replicate file records its :func:`~bayesgran.provenance.source_sha256`), and the
+summary names the replicates of each version: the manifest holds the study's inputs,
+not its code.
 
 Replicates are Dask tasks (``dask.distributed``): on a ``LocalCluster`` of
 ``workers`` processes with one thread each (each replicate samples its chains in
@@ -29,8 +33,8 @@ from .. import __version__
 from ..errors import BayesgranError
 from ..inference.store import ResultExistsError, atomic_write_text
 from .adapters import make_adapter
-from .replicate import (StudyConfig, input_digests, reads_back, replicate_path, run_replicate,
-                        study_scene)
+from .replicate import (StudyConfig, input_digests, read_replicate, reads_back, replicate_path,
+                        run_replicate, study_scene)
 
 __all__ = ["DaskMissingError", "ReplicateCrashError", "StudyMismatchError", "collect",
            "configure", "prepare_folder", "pending_replicates", "run_replicates", "run_study"]
@@ -291,17 +295,34 @@ def run_study(config: StudyConfig, workers: int = 2, scheduler: str | None = Non
     pending = pending_replicates(config)
     progress(f"{config.n_replicates - len(pending)} of {config.n_replicates} replicates "
              f"done; running {len(pending)}")
+    older = _other_sources(config, pending, prov["source_sha256_bayesgran"])
+    if older and pending:
+        progress(f"warning: replicates {', '.join(map(str, older))} ran under another "
+                 "bayesgran source than this session's: the study will mix code versions "
+                 "(named in its summary); start a fresh folder or pass --force to test "
+                 "the current code alone")
     start = time.perf_counter()
     if pending:
         run_replicates(config, pending, workers, scheduler, progress)
     sessions = _record_session(config, {
         "started_utc": prov["started_utc"], "replicates": len(pending),
         "seconds": round(time.perf_counter() - start, 1),
+        "source_sha256": prov["source_sha256_bayesgran"],
         "workers": f"scheduler {scheduler}" if scheduler else
         f"LocalCluster, {workers} workers x 1 thread"})
     study = summarise(config, bins)
     study.attrs["sessions"] = json.dumps(sessions)
     return write_netcdf(stamp(study, prov), Path(config.out_dir) / "study.nc", force=True)
+
+
+def _other_sources(config: StudyConfig, pending, source: str) -> list[int]:
+    """The finished replicates whose files record a bayesgran source other than
+    ``source`` (or none: written before it was recorded)."""
+    from ..provenance import PREFIX
+
+    done = sorted(set(range(config.n_replicates)) - set(pending))
+    return [i for i in done if read_replicate(replicate_path(config.out_dir, i)).attrs.get(
+        f"{PREFIX}source_sha256_bayesgran") != source]
 
 
 def _record_session(config: StudyConfig, session: dict) -> list[dict]:

@@ -14,6 +14,11 @@ in the attrs (``n_unconverged``) and named by the summary and the report. Leavin
 replicates out on a diagnostic can itself bias coverage, which is why the threshold is
 a gross one (the strict limits, ``RHAT_MAX`` and ``ESS_MIN``, are only flagged).
 
+Each replicate's ``source`` is the sha256 of the bayesgran source it ran under
+(:func:`bayesgran.provenance.source_sha256`). SBC ranks and coverage assume one
+calibration procedure; a study resumed after the code changed mixes several, so the
+attrs (``source_versions``) and the summary name the replicates of each version.
+
 Per parameter: coverage of the 50 % and 90 % intervals with the binomial standard
 error, the exact (Clopper-Pearson) 95 % interval and the exact binomial test
 against the nominal level; the SBC rank histogram (``rank_bin``) with its
@@ -38,11 +43,12 @@ from scipy import stats
 
 from .. import __version__
 from .._arviz import ESS_MIN, RHAT_MAX
+from ..provenance import PREFIX
 from .replicate import StudyConfig, prior_rng, read_replicate, replicate_path, study_scene
 from .sbc import binomial_interval, default_bins, rank_counts, uniformity_test
 
-__all__ = ["summarise", "format_summary", "convergence_flags", "PRIOR_DRAWS", "STUCK_R_HAT",
-           "STUCK_DIVERGENT_SHARE"]
+__all__ = ["summarise", "format_summary", "convergence_flags", "mixed_sources", "source_versions",
+           "PRIOR_DRAWS", "STUCK_R_HAT", "STUCK_DIVERGENT_SHARE", "UNRECORDED"]
 
 PRIOR_DRAWS = 20000
 """Prior draws behind the prior mean and variance (the contraction's reference)."""
@@ -53,6 +59,8 @@ STUCK_DIVERGENT_SHARE = 0.1
 """Largest share of divergent draws of a replicate that counts as converged."""
 
 _UNITS = "as parameter_units"
+UNRECORDED = "unrecorded"
+"""``source`` of a replicate file written before the source hash was recorded."""
 
 
 def _attrs(long_name: str, units: str = _UNITS) -> dict:
@@ -81,7 +89,19 @@ def _table(config: StudyConfig) -> xr.Dataset:
                     "units": "1"}),
         used=("replicate", (~failed & ~stuck).astype(np.int8),
               {"long_name": "in the aggregates: calibrated and converged", "units": "1"}),
-        error=("replicate", [r.attrs["error"] for r in reps], {"long_name": "failure message"}))
+        error=("replicate", [r.attrs["error"] for r in reps], {"long_name": "failure message"}),
+        source=("replicate", [r.attrs.get(f"{PREFIX}source_sha256_bayesgran", UNRECORDED)
+                              for r in reps],
+                {"long_name": "sha256 of the bayesgran source the replicate ran under"}))
+
+
+def source_versions(study: xr.Dataset) -> dict[str, list[int]]:
+    """The replicates of each bayesgran source version (first 12 hex digits of its
+    hash, or :data:`UNRECORDED`), in the order they first appear."""
+    out: dict[str, list[int]] = {}
+    for i, source in zip(study["replicate"].values, study["source"].values):
+        out.setdefault(str(source)[:12], []).append(int(i))
+    return out
 
 
 def _per_replicate(table: xr.Dataset, prior_var: xr.DataArray) -> xr.Dataset:
@@ -199,6 +219,7 @@ def summarise(config: StudyConfig, bins: int | None = None) -> xr.Dataset:
         "n_failed": config.n_replicates - n_ok, "n_used": n_used,
         "n_unconverged": int(unconverged.size),
         "unconverged_replicates": json.dumps([int(i) for i in unconverged]),
+        "source_versions": json.dumps(source_versions(table)),
         "base_seed": config.base_seed,
         "sampler": json.dumps({**config.sampler, "cores": 1}),
         "sbc_draws": config.sbc_draws, "sbc_bins": bins, "prior_draws": PRIOR_DRAWS,
@@ -226,6 +247,18 @@ def convergence_flags(study: xr.Dataset) -> dict[str, float]:
             "ess_min": float(ess.min()), "below_ess": int((ess < ESS_MIN).sum())}
 
 
+def mixed_sources(attrs) -> str:
+    """A warning naming the replicates of each bayesgran source version of a study
+    (its attrs), when there are several; else ""."""
+    versions = json.loads(attrs.get("source_versions", "{}"))
+    if len(versions) < 2:
+        return ""
+    groups = "; ".join(f"{k}: replicates {', '.join(map(str, v))}" for k, v in versions.items())
+    return (f"the replicates ran under {len(versions)} versions of the bayesgran source "
+            f"({groups}): SBC ranks and coverage assume one; rerun the study in a fresh "
+            "folder (or with --force) to test the current code")
+
+
 def format_summary(study: xr.Dataset) -> str:
     """The study's per-parameter results and run facts as plain text (for a terminal)."""
     a = study.attrs
@@ -237,6 +270,7 @@ def format_summary(study: xr.Dataset) -> str:
                 f"{STUCK_R_HAT} or over {STUCK_DIVERGENT_SHARE:.0%} of the draws divergent): "
                 f"replicates {', '.join(map(str, json.loads(a['unconverged_replicates'])))}; "
                 f"aggregates over {a['n_used']} replicates"] if a["n_unconverged"] else []),
+             *filter(None, [mixed_sources(a)]),
              "convergence: {above_r_hat} calibrated replicates with R-hat > {r}, largest "
              "{r_hat_max:.3g}; {below_ess} with bulk ESS < {e}, smallest {ess_min:.0f}".format(
                  r=RHAT_MAX, e=ESS_MIN, **convergence_flags(study)),
