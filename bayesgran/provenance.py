@@ -6,8 +6,9 @@ reads, the random seeds, the versions of bayesgran, Python and the libraries the
 result depends on (the optional JAX and Dask ones only when installed), the sha256 of
 bayesgran's own source (:func:`source_sha256`: the version number stays the same from
 commit to commit, the source does not), the platform, the command line and its working
-directory, the host's core count and the UTC start time of the run. Versions are read from the installed package metadata, so nothing is
-imported: a PSD-only run does not load JAX or Dask to record that they are there.
+directory, the host's core count and the UTC start time of the run. Versions are read
+from the installed package metadata, so nothing is imported: a PSD-only run does not
+load JAX or Dask to record that they are there.
 
 :func:`stamp` writes it on an ``arviz.InferenceData`` (all of it on ``posterior``, a
 short form on every other group, so a group read alone still says where it came
