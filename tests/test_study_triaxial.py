@@ -196,6 +196,30 @@ def test_oedometer_replicate_keeps_the_anchor_and_follows_the_k0_line():
     assert rep.e[0] == pytest.approx(0.42, abs=1e-15)
 
 
+def test_a_truth_with_the_oedometer_anchor_above_the_lcl_fails_as_the_likelihood_does():
+    """The calibration gives such a truth zero mass (oedometer_above_lcl); the simulator
+    used to write its data anyway (Dobrany AR(1) study, replicate 7: every draw
+    divergent, R-hat 1.97)."""
+    from bayesgran.constitutive import CHANGHE_ROCKFILL as CH
+    from bayesgran.inference import triaxial as tx
+    from bayesgran.io_oedometer import OedometerTest
+
+    sv = np.geomspace(25.0, 3200.0, 8)
+    k0 = cm.jaky_k0(CH.M)
+    e_lcl = float(np.exp(np.log(CH.N) - CH.lam * np.log(cm.k0_mean_stress(25.0, k0) / cm.PR)))
+    below, above = (OedometerTest("OED", sv, np.linspace(0.0, 0.05, 8), e)
+                    for e in (0.98 * e_lcl, 1.02 * e_lcl))
+    truth = {**TABLE_8_1, "sigma_e": 0.001}
+    adapter = _ar1_adapter(oedometer=(below,))
+    adapter._noisy_oedometer(below, truth, np.random.default_rng(0))
+    with pytest.raises(SimulationError, match="anchor of oedometer test 'OED'.*above the LCL"):
+        adapter._noisy_oedometer(above, truth, np.random.default_rng(0))
+    for oed, finite in ((below, True), (above, False)):   # what the likelihood says
+        model = tx.build_triaxial_model(tx.programme(list(adapter.tests), (), (oed,)),
+                                        adapter.spec)
+        assert np.isfinite(model.compile_logp()(model.initial_point())) == finite
+
+
 @pytest.mark.slow
 def test_ar1_recovery_runs_end_to_end_on_a_tiny_design():
     """Machinery, not coverage (that is the full study of models/recover_dobrany_ar1.toml):
