@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -65,6 +66,9 @@ def fit(tests, iso, oed, spec, sampler):
     prog = tx.programme(tests, iso, oed)
     model = tx.build_triaxial_model(prog, spec)
     idata = tx.sample_triaxial(model, sampler, "pymc", tx.triaxial_start(prog, spec))
+    idata.posterior.attrs.update(   # what bayesgran run records for the sampled space
+        residuals=spec.residuals, test_effects=int(spec.test_effects),
+        sampled_as=json.dumps(tx.sampled_as(model, tx.lcl_reference(prog, spec))))
     return idata, time.perf_counter() - start
 
 
