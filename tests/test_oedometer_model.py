@@ -56,3 +56,13 @@ def test_loading_branch_is_finite_above_the_lcl_and_flagged_by_the_margin():
     assert np.all(np.isfinite(e)) and np.all(np.diff(e) < 0)
     assert cm.lcl_margin(1.05 * e_lcl, cm.k0_mean_stress(100.0, k0), CH.N, CH.lam) < 0
     assert cm.lcl_margin(0.95 * e_lcl, cm.k0_mean_stress(100.0, k0), CH.N, CH.lam) > 0
+
+
+def test_k0_margin_is_the_lcl_margin_at_the_k0_mean_stress():
+    k0 = cm.jaky_k0(CH.M)
+    p = 100.0 * (1.0 + 2.0 * k0) / 3.0                      # p = sigma_v (1 + 2 K0) / 3
+    e_lcl = CH.N * (p / cm.PR) ** -CH.lam                    # LCL (T8.3) at that p
+    for factor in (0.9, 0.999, 1.001, 1.1):
+        expected = np.log(1.0 / factor) / CH.lam           # ln(e_LCL / e) / lam
+        assert cm.k0_lcl_margin(factor * e_lcl, 100.0, k0, CH.N, CH.lam) == pytest.approx(
+            expected, rel=1e-10, abs=1e-12)

@@ -53,6 +53,7 @@ __all__ = [
     "initial_void_ratio",
     "initial_void_ratios",
     "jaky_k0",
+    "k0_lcl_margin",
     "k0_mean_stress",
     "lcl_margin",
     "isotropic_plastic_work",
@@ -201,6 +202,13 @@ def jaky_k0(M, xp=np):
 def k0_mean_stress(sigma_v, k0):
     """Mean stress of a K0 (1D) state, ``p = sigma_v (1 + 2 K0)/3`` (kPa)."""
     return sigma_v * (1.0 + 2.0 * k0) / 3.0
+
+
+def k0_lcl_margin(e, sigma_v, k0, N, lam, xp=np):
+    """:func:`lcl_margin` of a K0 (1D) state (e, sigma_v in kPa): > 0 where it lies below
+    the LCL at its mean stress :func:`k0_mean_stress` (an oedometer anchor the loading
+    branch can start from)."""
+    return lcl_margin(e, k0_mean_stress(sigma_v, k0), N, lam, xp)
 
 
 def oedometer_void_ratio(sigma_v, sigma_v_anchor, e_anchor, k0, N, lam, xp=np):

@@ -715,7 +715,7 @@ def isotropic_fit(prog: Programme, spec: TriaxialSpec) -> dict[str, float]:
             r = np.concatenate([
                 cm.icl_void_ratio(p, cm.icl_pressure(e_init, N, lam), N, lam) - e,
                 cm.oedometer_void_ratio(sv, sv_anchor, e_anchor, k0, N, lam) - e_oed])
-            above = cm.lcl_margin(e_anchor, cm.k0_mean_stress(sv_anchor, k0), N, lam) <= 0
+            above = cm.k0_lcl_margin(e_anchor, sv_anchor, k0, N, lam) <= 0
         r[p.size:][above] = 10.0                    # -inf in the posterior
         return np.where(np.isfinite(r), r, 10.0)
 
@@ -750,8 +750,7 @@ def _oedometer_term(prog: Programme, params, spec: TriaxialSpec, sigma_e):
     k0 = oedometer_k0(params, spec, xp)
     sv, e, sv_anchor, e_anchor = prog.oed_points()
     e_model = cm.oedometer_void_ratio(sv, sv_anchor, e_anchor, k0, N, lam, xp)
-    margin = cm.lcl_margin(prog.oed_e[:, 0], cm.k0_mean_stress(prog.oed_sigma_v[:, 0], k0),
-                           N, lam, xp)
+    margin = cm.k0_lcl_margin(prog.oed_e[:, 0], prog.oed_sigma_v[:, 0], k0, N, lam, xp)
     pm.Potential("oedometer_above_lcl", pt.switch(pt.any(pt.le(margin, 0.0)),
                                                   np.float64(-np.inf), np.float64(0.0)))
     pm.Normal("e_oed_obs", mu=e_model, sigma=sigma_e, observed=e)

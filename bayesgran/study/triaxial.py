@@ -21,11 +21,12 @@ likelihood agree exactly. (Until issue 13 the likelihood scaled by the largest
 calibrated relative sds came out 1-3 % low in the rockfill study.)
 
 A truth whose simulation fails (step limit, p <= 0, drained limit point, an e_shear
-above the LCL, an oedometer anchor on or above the LCL, ...) raises :class:`~bayesgran.errors.SimulationError`; the study
-records the replicate as failed. The calibration's ``simulation_failed`` potential
-gives such parameters zero posterior mass, so the calibrated model's prior is the
-scene's prior restricted to parameters that simulate: SBC ranks stay exact only if
-failed truths are rare, and the study reports how many there were.
+above the LCL, an oedometer anchor on or above the LCL, ...) raises
+:class:`~bayesgran.errors.SimulationError`; the study records the replicate as failed.
+The calibration's ``simulation_failed`` and ``oedometer_above_lcl`` potentials give
+such parameters zero posterior mass, so the calibrated model's prior is the scene's
+prior restricted to parameters that simulate: SBC ranks stay exact only if failed
+truths are rare, and the study reports how many there were.
 """
 
 from __future__ import annotations
@@ -183,8 +184,8 @@ class TriaxialAdapter:
         sv, strain, e_obs = (np.asarray(a, dtype=float) for a in
                              (test.sigma_v_kPa, test.axial_strain, test.e))
         k0 = oedometer_k0(theta, self.spec)
-        margin = cm.lcl_margin(e_obs[0], cm.k0_mean_stress(sv[0], k0), theta["N"], theta["lam"])
-        if margin <= 0:   # the likelihood's oedometer_above_lcl: zero posterior mass
+        if cm.k0_lcl_margin(e_obs[0], sv[0], k0, theta["N"], theta["lam"]) <= 0:
+            # the likelihood's oedometer_above_lcl: zero posterior mass
             raise SimulationError(f"the truth puts the anchor of oedometer test "
                                   f"'{test.name}' (e = {e_obs[0]:.4g} at sigma_v = "
                                   f"{sv[0]:.4g} kPa) on or above the LCL")
