@@ -37,7 +37,6 @@ from _benchutil import OUT_DIR, REPO, run_info, write_json
 from bayesgran.errors import SimulationError
 from bayesgran.inference import triaxial as tx
 from bayesgran.inference.lcl import sampled_start
-from bayesgran.inference.ou_scale import per_root_ell_name
 from bayesgran.inference.triaxial_spec import CORRELATION, NOISE
 from bayesgran.kinds import load_data
 from bayesgran.scene import load_scene
@@ -65,13 +64,14 @@ def _truth(adapter, args) -> dict[str, float]:
 
 def _sampled_values(model, adapter, theta, p_ref) -> dict[str, float]:
     """``theta`` (parameters by name) in the model's sampled variables: N through
-    e_lcl_ref, a residual sd through sigma / sqrt(ell) where the model samples it so."""
+    e_lcl_ref, a residual sd through sigma / sqrt(ell) where the model samples it so
+    (:func:`~bayesgran.inference.triaxial.sampled_as`)."""
     out = sampled_start({k: theta[k] for k in adapter.spec.free_in_order}, p_ref)
+    rescaled = tx.sampled_as(model, p_ref)
     ell_of = {NOISE[c]: CORRELATION[c] for c in CORRELATION}
     for name in adapter.noise_names:
-        rescaled = per_root_ell_name(name)
-        if rescaled in model.named_vars:
-            out[rescaled] = theta[name] / np.sqrt(theta[ell_of[name]])
+        if name in rescaled:
+            out[rescaled[name]] = theta[name] / np.sqrt(theta[ell_of[name]])
         else:
             out[name] = theta[name]
     return out
