@@ -45,49 +45,15 @@ def _load(scene_path):
 
 def _check_model(scene, curves, specs=None) -> list:
     """Build the PyMC model(s) once, so every data/scene error shows before sampling;
-    the models (the scene's and those it compares with, or those of ``specs``)."""
-    from .inference.calibrate import build_model
-    from .inference.evolution import build_series_model
+    the models (those of the scene, or of the PSD ``specs`` of ``bayesgran compare``)."""
+    from .kinds import get_kind
 
+    kind = get_kind(scene.kind, scene.path)
     try:
-        if scene.kind != "psd":
-            from .kinds import check_model
-            return [check_model(scene, curves)]
-        if scene.indices is not None:
-            from .inference.derived import check_index_spec
-            check_index_spec(curves, scene.indices)
-        if scene.evolution is not None:
-            model, _ = build_series_model(curves, scene.evolution, scene.spec,
-                                          str(scene.data_path))
-            return [model]
-        models = []
-        for spec in specs or _compared_specs(scene):
-            model, _ = build_model(curves, spec, str(scene.data_path))
-            _check_start(model, spec)
-            models.append(model)
-        return models
+        return (kind.check_model(scene, curves) if specs is None
+                else kind.check_model(scene, curves, specs))
     except SceneError as exc:  # a scene key (priors.*, likelihood.kind): name the scene file
         raise SceneError(exc.rule, scene.path, exc.key) from None
-
-
-def _compared_specs(scene):
-    """The calibration spec of the scene's model and of each model it compares with."""
-    from .inference.compare import compared_spec
-
-    names = dict.fromkeys((scene.spec.model,) + tuple(scene.compare or ()))
-    return [compared_spec(scene.spec, name) for name in names]
-
-
-def _check_start(model, spec) -> None:
-    """The sampler's start (the priors' initial point) must have a finite log density."""
-    import numpy as np
-
-    bad = [name for name, value in model.point_logps().items() if not np.isfinite(value)]
-    if bad:
-        raise SceneError(f"model '{spec.model}': the sampler's start gives log density -inf "
-                         f"for {', '.join(bad)} on these data; give the parameters a prior "
-                         f"that starts where the data can be ([priors] of {spec.model})",
-                         None, "priors")
 
 
 def _warn_uninformed(scene, data) -> set[str]:
@@ -134,11 +100,8 @@ def _cmd_validate(args):
     need, have = run_bytes(models, scene.sampler.chains, scene.sampler.draws), available_bytes()
     memory = (f"; peak memory about {size_text(need)}"
               + (f" of {size_text(have)} available" if have else ""))
-    if scene.kind != "psd":
-        print(f"{scene.path}: valid; {scene.kind} scene on {scene.data_path}{memory}")
-        return
-    print(f"{scene.path}: valid; {len(curves)} curve(s) from {scene.data_path}, "
-          f"model {scene.spec.model}, likelihood {scene.spec.likelihood}{memory}")
+    from .kinds import get_kind
+    print(f"{scene.path}: valid; {get_kind(scene.kind).describe(scene, curves)}{memory}")
 
 
 def _cmd_run(args):
@@ -213,28 +176,8 @@ def _sample(scene, curves, sampler):
 
 def _calibrate(scene, curves, sampler):
     """Sample the scene's posterior (every scene kind, comparison and evolution law)."""
-    from .inference.calibrate import calibrate
-    from .inference.compare import compare_models, comparison_dataset
-
-    if scene.kind != "psd":
-        from .kinds import calibrate as calibrate_kind
-        idata = calibrate_kind(scene, curves, sampler)
-    elif scene.compare:
-        models = list(dict.fromkeys((scene.spec.model,) + scene.compare))
-        table, fits = compare_models(curves, models, scene.spec, sampler, str(scene.data_path))
-        idata = fits[scene.spec.model]
-        if table is not None:
-            idata.add_groups(model_comparison=comparison_dataset(table),
-                             warn_on_custom_groups=False)
-            print(table.to_string())
-    elif scene.evolution is not None:
-        from .inference.evolution import calibrate_series
-        idata = calibrate_series(curves, scene.evolution, scene.spec, sampler,
-                                 str(scene.data_path))
-    else:
-        idata = calibrate(curves, scene.spec, sampler, str(scene.data_path))
-    _derived(idata, scene, curves)
-    return idata
+    from .kinds import calibrate
+    return calibrate(scene, curves, sampler)
 
 
 def _drop_superseded_partial(target) -> None:
@@ -284,19 +227,17 @@ def _require_posterior(idata) -> None:
 
 
 def _report(idata, out_dir, title):
-    """The PSD report, or the report of the result's scene kind. A file that is not a
-    complete bayesgran result (no posterior, a group or variable its kind has missing)
-    is one BayesgranError, and a figures folder this call made is not left behind."""
+    """The report of the result's scene kind. A file that is not a complete bayesgran
+    result (no posterior, a group or variable its kind has missing) is one
+    BayesgranError, and a figures folder this call made is not left behind."""
+    from .kinds import report
+
     _require_posterior(idata)
     kind = idata.posterior.attrs.get("scene_kind", "psd")
     figures = Path(out_dir) / "figures"
     existed = figures.exists()
     try:
-        if kind != "psd":
-            from .report.kinds import build_kind_report
-            return build_kind_report(idata, out_dir, title)
-        from .report import build_report
-        return build_report(idata, out_dir, title=title)
+        return report(idata, out_dir, title)
     except (AttributeError, KeyError) as exc:
         if not existed and figures.is_dir() and not any(figures.iterdir()):
             figures.rmdir()
@@ -307,50 +248,25 @@ def _report(idata, out_dir, title):
                              f"{', '.join(idata.groups())})") from None
 
 
-def _derived(idata, scene, curves):
-    """Internal stability of every Tong draw; breakage indices when the scene asks."""
-    from .inference.derived import add_indices, add_stability
-
-    if scene.kind != "psd" or scene.spec.model != "tong":
-        return
-    add_stability(idata)
-    if scene.indices is not None:
-        try:
-            add_indices(idata, curves, scene.indices)
-        except SceneError as exc:
-            raise SceneError(exc.rule, scene.path, exc.key) from None
-
-
 def _quiet(sampler):
     from dataclasses import replace
     return replace(sampler, progressbar=False)
 
 
 def _cmd_compare(args):
-    from .inference.compare import compare_models
+    from .inference.memory import check_memory
     from .interrupt import interrupted, interruptible
+    from .kinds import get_kind
 
     scene, curves = _load(args.scene)
-    models = [m.strip() for m in args.models.split(",") if m.strip()]
-    from .psd.models import MODELS
-    unknown = [m for m in models if m not in MODELS]
-    if unknown:
-        raise BayesgranError(f"--models: unknown {unknown}; choose from {sorted(MODELS)}")
-    if len(set(models)) < 2:
-        raise BayesgranError(f"--models: list at least two different models, got {models}")
-    if scene.spec.likelihood != "dirichlet_multinomial":
-        raise SceneError("model comparison needs the dirichlet_multinomial likelihood",
-                         scene.path, "likelihood.kind")
-    from .inference.compare import compared_spec
-    from .inference.memory import check_memory
-
-    specs = [compared_spec(scene.spec, name) for name in models]
+    kind = get_kind(scene.kind, scene.path)
+    specs = kind.compared_specs(scene, [m.strip() for m in args.models.split(",")
+                                        if m.strip()])
     check_memory(_check_model(scene, curves, specs), scene.sampler, scene.path, args.force)
     sampler = scene.sampler if not args.quiet else _quiet(scene.sampler)
     with interruptible():
         try:
-            table, _ = compare_models(curves, models, scene.spec, sampler,
-                                      str(scene.data_path))
+            table = kind.compare(scene, curves, specs, sampler)
         except ValueError:  # pm.sample when interrupted before any chain got past tuning
             if interrupted() is None:
                 raise

@@ -91,7 +91,7 @@ files as delivered::
     [triaxial]
     free = ["G0", "lam", "M", "N", "e_cs_ref", "m", "d0", "n", "H0"]
     fixed = { mu = 0.2, a = 1.0, b = 5408.0 }
-    residuals = "ar1"                  # or "iid" (default: RESIDUAL_DEFAULT)
+    residuals = "ar1"                  # or "iid" (default: kinds.triaxial.RESIDUAL_DEFAULT)
     k0 = 0.45                          # oedometer K0; default Jaky's 1 - sin phi_cs from M
     test_effects = true                # a scale factor per test and channel (default false)
 
@@ -108,9 +108,6 @@ Markov stress column is in kPa, the initial-range column in mm.
 
 from __future__ import annotations
 
-import difflib
-import importlib.metadata
-import importlib.util
 import math
 import re
 import tomllib
@@ -125,68 +122,24 @@ from .inference.calibrate import (NOISE_PARAMETERS, NUTS_SAMPLERS, SAMPLING_METH
                                   CalibrationSpec, SamplerSettings)
 from .inference.derived import IndexSpec
 from .inference.evolution import EvolutionSpec, LawSpec, default_law_priors
-from .inference.priors import ALLOWED_DISTS, default_priors, prior_rule
+from .inference.priors import ALLOWED_DISTS, prior_rule
 from .inference.sieve import LIKELIHOODS
 from .psd.grading import INTERPOLATIONS
 from .psd.models import MODELS
+from .scene_checks import (check_prior_names, choice, did_you_mean, jax_sampler_installed,
+                           positive, resolve, str_list)
 
 __all__ = ["Scene", "load_scene"]
 
 _SCHEMA = {
     "scene": {"name": str, "description": str, "kind": str},
-    "data": {"path": (str, list), "samples": list, "mixtures": str, "replicates": list,
-             "isotropic": str, "oedometer": str, "psd": str, "format": dict,
-             "d_interp": str},
-    "model": {"psd": str, "shared": list, "dmax_mm": float, "fredlund_dm_mm": float},
-    "likelihood": {"kind": str, "resolution": float, "class_floor": float,
-                   "noise_per_sample": bool},
-    "priors": None,  # free-form: parameter name -> prior spec, checked when the model is built
+    "data": {"path": (str, list), "samples": list, "format": dict, "d_interp": str},
     "sampler": {"method": str, "nuts_sampler": str, "draws": int, "tune": int, "chains": int,
                 "cores": int, "target_accept": float, "random_seed": int},
-    "compare": {"models": list},
-    "evolution": {"covariate": str, "scale": float, "units": str, "group": str,
-                  "predict_at": list, "lambda_p": dict, "kappa_p": dict},
-    "indices": {"initial_sample": str, "initial_range_mm": list, "initial_range_column": str,
-                "du": float},
-    "strength": {"d0_mm": float, "infer": list, "k_c": float, "xi": float},
-    "matrix": {"concentration": str},
-    "markov": {"d_min_mm": float, "d_max_mm": float, "d0_mm": float, "e0": float, "xi": float,
-               "k_c": float, "infer_k_c": bool, "stress_column": str},
-    "triaxial": {"free": list, "fixed": dict, "rtol": float, "atol": float, "max_steps": int,
-                 "nuts_sampler": str, "predictive_draws": int, "truth_path": str,
-                 "truth_material": str, "residuals": str, "k0": float,
-                 "test_effects": bool},
-    "psd_after_tests": {"du": float, "dmax_mm": float, "resolution": float},
     "output": {"dir": str},
 }
-KINDS = {  # scene kind: (its own section, the sections only PSD scenes take)
-    "psd": (None, ()),
-    "weibull": ("strength", ("model", "likelihood", "compare", "evolution", "indices")),
-    "breakage_matrix": ("matrix", ("model", "likelihood", "compare", "evolution", "indices",
-                                   "priors")),
-    "markov": ("markov", ("model", "likelihood", "compare", "evolution", "indices")),
-    "triaxial": ("triaxial", ("model", "likelihood", "compare", "evolution", "indices")),
-    "joint_triaxial_psd": ("psd_after_tests", ("model", "likelihood", "compare", "evolution",
-                                               "indices")),
-}
-"""What a scene calibrates: PSD curves (default), crushing tests (Weibull strength),
-replicate breakage matrices, PSDs after compression through the Markov chain,
-triaxial and isotropic compression tests (the ch. 8 constitutive model; needs JAX), or
-those tests jointly with the sieve curves after them (``joint_triaxial_psd``: its
-``[triaxial]`` section as a triaxial scene's, ``[psd_after_tests]``, ``[data] psd``;
-see :mod:`bayesgran.inference.joint`)."""
-_ALSO_TAKES = {"joint_triaxial_psd": ("triaxial",)}
-"""Sections of another kind that a kind takes as well (a joint scene's blocks)."""
-_TRIAXIAL_KINDS = ("triaxial", "joint_triaxial_psd")
-"""Kinds with the triaxial block: [triaxial], [data] isotropic, NUTS from the Laplace start."""
-RESIDUAL_DEFAULT = "ar1"
-"""``[triaxial] residuals`` when a scene does not say (see
-:mod:`bayesgran.inference.triaxial`): chosen on the measured Dobrany sand by exact
-leave-one-test-out (``benchmarks/dobrany_loto.py``, ``reports/bench/dobrany_loto.md``),
-where the held-out tests' log density is thousands of nats higher than with independent
-noise and the predictive bands hold more of the held-out points. The synthetic scenes,
-whose data have independent noise, say ``residuals = "iid"``. A library caller's
-:class:`~bayesgran.inference.triaxial_spec.TriaxialSpec` keeps ``"iid"`` unless told."""
+"""The sections of every scene and their keys (type of each value); the other sections
+and ``[data]`` keys are the kinds' (``SceneKind.sections``, ``SceneKind.data_keys``)."""
 _LAW_KEYS = {"law": str, "per_group": bool, "fixed": dict, "priors": dict,
              "lambda_initial_from_rd": bool}
 _UNITS = {"um": ("length", 1e-3), "µm": ("length", 1e-3), "mm": ("length", 1.0),
@@ -227,23 +180,8 @@ class Scene:
     formats: dict | None = None
 
 
-def _did_you_mean(word: str, choices) -> str:
-    """``" (did you mean 'x'?)"`` for the closest of ``choices`` (case-insensitive), or ""."""
-    lower = {str(c).lower(): str(c) for c in choices}
-    close = difflib.get_close_matches(str(word).lower(), list(lower), n=1, cutoff=0.6)
-    return f" (did you mean '{lower[close[0]]}'?)" if close else ""
-
-
-def _choice(value, choices, path: Path, key: str) -> str:
-    """``value`` if it is one of ``choices``, else a SceneError naming ``key``."""
-    if value not in choices:
-        raise SceneError(f"must be one of {list(choices)}, got {value!r}"
-                         f"{_did_you_mean(str(value), choices)}", path, key)
-    return value
-
-
 def _unknown_key(key: str, valid, path: Path, dotted: str, where: str) -> SceneError:
-    return SceneError(f"unknown key '{key}'{_did_you_mean(key, valid)}; {where} takes "
+    return SceneError(f"unknown key '{key}'{did_you_mean(key, valid)}; {where} takes "
                       f"{sorted(valid)}", path, dotted)
 
 
@@ -292,14 +230,28 @@ def _check_value(item, want: type | tuple, path: Path, key: str) -> None:
                      path, key)
 
 
+def _schema() -> dict:
+    """Every section a scene file may have (of any kind) -> its keys' types, or None for
+    a free-form table (``[priors]``); ``[data]`` with every kind's keys."""
+    from .kinds import REGISTRY, get_kind
+
+    schema = {**_SCHEMA, "data": dict(_SCHEMA["data"])}
+    for name in REGISTRY:
+        kind = get_kind(name)
+        schema.update(kind.sections)
+        schema["data"].update(kind.data_keys)
+    return schema
+
+
 def _check_types(raw: dict, path: Path) -> None:
+    schema = _schema()
     for section, value in raw.items():
-        if section not in _SCHEMA:
-            raise SceneError(f"unknown section [{section}]{_did_you_mean(section, _SCHEMA)}; "
-                             f"sections: {sorted(_SCHEMA)}", path, section)
+        if section not in schema:
+            raise SceneError(f"unknown section [{section}]{did_you_mean(section, schema)}; "
+                             f"sections: {sorted(schema)}", path, section)
         if not isinstance(value, dict):
             raise SceneError(f"'{section}' must be a table [{section}]", path, section)
-        keys = _SCHEMA[section]
+        keys = schema[section]
         if keys is None:
             continue
         for key, item in value.items():
@@ -316,7 +268,7 @@ def _check_prior(prior, path: Path, key: str) -> None:
     dist = prior.get("dist")
     if not isinstance(dist, str) or dist not in ALLOWED_DISTS:
         raise SceneError(f"prior 'dist' must be one of {sorted(ALLOWED_DISTS)}, got {dist!r}"
-                         f"{_did_you_mean(dist, ALLOWED_DISTS) if dist else ''}", path, key)
+                         f"{did_you_mean(dist, ALLOWED_DISTS) if dist else ''}", path, key)
     args = ALLOWED_DISTS[dist]
     for arg, value in prior.items():
         if arg != "dist" and arg not in args:
@@ -336,48 +288,10 @@ def _check_prior(prior, path: Path, key: str) -> None:
         raise SceneError(broken[1], path, f"{key}.{broken[0]}")
 
 
-def _check_prior_names(priors: dict, free, path: Path, prefix: str, what: str,
-                       fixed: dict | None = None) -> None:
-    """Each prior names a free parameter; ``fixed`` maps held parameters to where."""
-    for name in priors:
-        if fixed and name in fixed:
-            raise SceneError(f"'{name}' is held fixed ({fixed[name]}), so it takes no prior",
-                             path, f"{prefix}.{name}")
-        if name not in free:
-            raise SceneError(f"no parameter '{name}' in {what}{_did_you_mean(name, free)}; "
-                             f"parameters: {sorted(free)}", path, f"{prefix}.{name}")
-
-
-def _check_defaults(free, defaults, priors: dict, path: Path, prefix: str, what: str) -> None:
-    """Every free parameter has a prior: a default one or the scene's."""
-    for name in free:
-        if name not in defaults and name not in priors:
-            raise SceneError(f"free parameter '{name}' of {what} has no default prior; give "
-                             f"one, e.g. {name} = {{ dist = \"LogNormal\", mu = 0.0, "
-                             "sigma = 1.0 }", path, f"{prefix}.{name}")
-
-
-def _str_list(value, path, key, allowed=None) -> tuple[str, ...]:
-    if not all(isinstance(v, str) for v in value):
-        raise SceneError("must be a list of strings", path, key)
-    if allowed is not None:
-        bad = [v for v in value if v not in allowed]
-        if bad:
-            raise SceneError(f"unknown {bad}{_did_you_mean(bad[0], allowed)}; choose from "
-                             f"{sorted(allowed)}", path, key)
-    return tuple(value)
-
-
-def _positive(value, path, key, integer=False):
-    if value is not None and not value > 0:
-        raise SceneError(f"must be > 0, got {value}", path, key)
-    return int(value) if integer and value is not None else value
-
-
-def _sampler(raw: dict, path: Path, kind: str) -> SamplerSettings:
+def _sampler(raw: dict, path: Path, kind) -> SamplerSettings:
     s = raw.get("sampler", {})
     for key in ("draws", "tune", "chains", "cores"):
-        _positive(s.get(key), path, f"sampler.{key}")
+        positive(s.get(key), path, f"sampler.{key}")
     if s.get("random_seed", 0) < 0:
         raise SceneError(f"must be >= 0, got {s['random_seed']}", path, "sampler.random_seed")
     if "target_accept" in s and not 0.5 <= s["target_accept"] < 1:
@@ -387,44 +301,25 @@ def _sampler(raw: dict, path: Path, kind: str) -> SamplerSettings:
                               for k, v in s.items()})
 
 
-def _sampler_choice(s: dict, path: Path, kind: str) -> None:
+def _sampler_choice(s: dict, path: Path, kind) -> None:
     """``method`` and ``nuts_sampler``: known, suited to the scene kind, installed."""
     for key, choices in (("method", SAMPLING_METHODS), ("nuts_sampler", NUTS_SAMPLERS)):
         if key in s and s[key] not in choices:
             raise SceneError(f"must be one of {list(choices)}, got {s[key]!r}"
-                             f"{_did_you_mean(s[key], choices)}", path, f"sampler.{key}")
-        if key in s and kind in _TRIAXIAL_KINDS:
+                             f"{did_you_mean(s[key], choices)}", path, f"sampler.{key}")
+        if key in s and kind.nuts_from_laplace:
             raise SceneError("a triaxial scene samples with NUTS from its Laplace start; "
                              "choose the implementation with [triaxial] nuts_sampler", path,
                              f"sampler.{key}")
     if s.get("method") == "smc":
-        if kind != "psd":
-            raise SceneError(f"SMC runs PSD scenes; a '{kind}' scene is sampled with NUTS "
+        if not kind.smc:
+            raise SceneError(f"SMC runs PSD scenes; a '{kind.name}' scene is sampled with NUTS "
                              "(its report reads NUTS diagnostics)", path, "sampler.method")
         for key in ("tune", "target_accept", "nuts_sampler"):
             if key in s:
                 raise SceneError("a NUTS setting; SMC tunes its tempering stages itself: "
                                  "drop it, or set method = \"nuts\"", path, f"sampler.{key}")
-    _jax_sampler_installed(s.get("nuts_sampler", "pymc"), path, "sampler.nuts_sampler")
-
-
-def _jax_sampler_installed(name: str, path: Path, key: str) -> None:
-    """A JAX NUTS must be installed (checked without importing it) and work with PyMC."""
-    if name == "pymc":
-        return
-    if importlib.util.find_spec(name) is None:
-        raise SceneError(f"{name} is not installed; install the JAX samplers with "
-                         "pip install -e \".[constitutive]\", or use nuts_sampler = \"pymc\"",
-                         path, key)
-    if name == "blackjax" and _version(importlib.metadata.version("blackjax")) >= (1, 6):
-        raise SceneError("pm.sample(nuts_sampler=\"blackjax\") fails during tuning with "
-                         "blackjax >= 1.6 (PyMC issue 8367: a stale progress_bar argument); "
-                         "use nuts_sampler = \"numpyro\", or pip install \"blackjax<1.6\"",
-                         path, key)
-
-
-def _version(text: str) -> tuple[int, ...]:
-    return tuple(int(part) for part in re.findall(r"\d+", text)[:2])
+    jax_sampler_installed(s.get("nuts_sampler", "pymc"), path, "sampler.nuts_sampler")
 
 
 def _law_spec(raw: dict, path: Path, target: str) -> LawSpec:
@@ -440,7 +335,7 @@ def _law_spec(raw: dict, path: Path, target: str) -> LawSpec:
     try:
         law = get_law(raw["law"], target)
     except (KeyError, ValueError) as exc:
-        raise SceneError(str(exc).strip("'\"") + _did_you_mean(raw["law"], LAWS), path,
+        raise SceneError(str(exc).strip("'\"") + did_you_mean(raw["law"], LAWS), path,
                          f"{key}.law") from None
     _law_parameters(raw, law, path, key)
     return LawSpec(law=raw["law"], priors=raw.get("priors", {}),
@@ -461,7 +356,7 @@ def _law_parameters(raw: dict, law, path: Path, key: str) -> None:
     for name, value in fixed.items():
         if name not in set(law.params) | set(free):
             raise SceneError(f"law '{law.name}' has no parameter '{name}'"
-                             f"{_did_you_mean(name, law.params)}; parameters: "
+                             f"{did_you_mean(name, law.params)}; parameters: "
                              f"{list(law.params)}", path, f"{key}.fixed.{name}")
         if not _number(value):
             raise SceneError(f"a fixed law parameter is a number, got {value!r}", path,
@@ -473,7 +368,7 @@ def _law_parameters(raw: dict, law, path: Path, key: str) -> None:
                              f"{key}.lambda_initial_from_rd")
         held["lambda_initial"] = f"{key}.lambda_initial_from_rd"
     priors = raw.get("priors", {})
-    _check_prior_names(priors, [p for p in free if p not in held], path, f"{key}.priors",
+    check_prior_names(priors, [p for p in free if p not in held], path, f"{key}.priors",
                        f"law '{law.name}'", held)
     for name, prior in priors.items():
         _check_prior(prior, path, f"{key}.priors.{name}")
@@ -501,7 +396,7 @@ def _evolution(raw: dict, path: Path, psd: str) -> EvolutionSpec | None:
         raise SceneError("predict_at is a list of loads >= 0 in the law's units", path,
                          "evolution.predict_at")
     return EvolutionSpec(covariate=evo["covariate"], laws=laws,
-                         scale=float(_positive(evo.get("scale", 1.0), path, "evolution.scale")),
+                         scale=float(positive(evo.get("scale", 1.0), path, "evolution.scale")),
                          units=evo.get("units", ""), group=evo.get("group"),
                          predict_at=None if predict_at is None else tuple(map(float, predict_at)))
 
@@ -528,161 +423,37 @@ def _indices(raw: dict, path: Path, psd: str) -> IndexSpec | None:
         raise SceneError(exc.rule, path, exc.key) from None
 
 
-def _kind(raw: dict, path: Path) -> str:
-    kind = raw.get("scene", {}).get("kind", "psd")
-    if kind not in KINDS:
-        raise SceneError(f"unknown scene kind '{kind}'; kinds: {sorted(KINDS)}", path,
-                         "scene.kind")
-    own, psd_only = KINDS[kind]
+def _kind(raw: dict, path: Path):
+    """The scene's kind (:func:`bayesgran.kinds.get_kind`), its sections and ``[data]``
+    keys checked against what the kind takes."""
+    from .kinds import REGISTRY, get_kind
+
+    kind = get_kind(raw.get("scene", {}).get("kind", "psd"), path)
+    name = kind.name
     for section in raw:
-        if section in psd_only:
-            raise SceneError(f"a '{kind}' scene has no [{section}] section", path, section)
-        if section in {s for s, _ in KINDS.values() if s} - {own, *_ALSO_TAKES.get(kind, ())}:
-            raise SceneError(f"[{section}] belongs to another scene kind; this scene is "
-                             f"'{kind}' ([scene] kind)", path, section)
+        if section not in (*_SCHEMA, *kind.sections):
+            takers = ", ".join(k for k in REGISTRY if section in get_kind(k).sections)
+            raise SceneError(f"a '{name}' scene has no [{section}] section ([{section}] "
+                             f"belongs to another scene kind: {takers})", path, section)
     data = raw.get("data", {})
-    if kind != "breakage_matrix" and ({"mixtures", "replicates"} & set(data)):
-        raise SceneError("mixtures and replicates are keys of breakage_matrix scenes", path,
-                         "data")
-    for key in ("isotropic", "oedometer"):
-        if kind not in _TRIAXIAL_KINDS and key in data:
-            raise SceneError(f"{key} is a key of triaxial scenes", path, f"data.{key}")
-    blocks = ({"sieve"} if kind in ("psd", "markov", "joint_triaxial_psd") else set()) | (
-        {"triaxial", "isotropic", "oedometer"} if kind in _TRIAXIAL_KINDS else set()) | (
-        {"crushing"} if kind == "weibull" else set())
+    for key in data:
+        if key not in (*_SCHEMA["data"], *kind.data_keys):
+            takers = ", ".join(k for k in REGISTRY if key in get_kind(k).data_keys)
+            raise SceneError(f"[data] {key} is a key of {takers} scenes, not of a '{name}' "
+                             "scene", path, f"data.{key}")
+    for key, what in kind.required_data.items():
+        if key not in data:
+            raise SceneError(f"a '{name}' scene needs [data] {key} = \"...\" ({what})", path,
+                             f"data.{key}")
     for block in data.get("format", {}) if isinstance(data.get("format"), dict) else ():
-        if block in _FORMAT_BLOCKS and block not in blocks:
-            raise SceneError(f"[data.format.{block}] does not apply to a '{kind}' scene; it "
-                             f"takes {sorted(blocks) or 'none'}", path, f"data.format.{block}")
-    if kind == "joint_triaxial_psd" and "oedometer" in data:
-        raise SceneError("the joint triaxial + PSD model has no oedometer block yet; use a "
-                         "triaxial scene for oedometer data", path, "data.oedometer")
-    if kind not in _TRIAXIAL_KINDS and isinstance(data.get("path"), list):
+        if block in _FORMAT_BLOCKS and block not in kind.format_blocks:
+            raise SceneError(f"[data.format.{block}] does not apply to a '{name}' scene; it "
+                             f"takes {sorted(kind.format_blocks) or 'none'}", path,
+                             f"data.format.{block}")
+    if not kind.data_path_list and isinstance(data.get("path"), list):
         raise SceneError("a list of data files is taken by triaxial scenes; this scene reads "
                          "one file", path, "data.path")
-    if (kind == "joint_triaxial_psd") != ("psd" in data):
-        raise SceneError("a joint_triaxial_psd scene names the sieve curves after its tests, "
-                         "[data] psd = \"...\" (and only such a scene)", path, "data.psd")
     return kind
-
-
-def _kind_spec(kind: str, raw: dict, path: Path):
-    """The calibration spec of a non-PSD scene kind."""
-    section = raw.get(KINDS[kind][0] or "", {})
-    if kind == "weibull":
-        from .inference.strength import StrengthSpec
-        infer = _str_list(section.get("infer", []), path, "strength.infer", {"k_c", "xi"})
-        _check_prior_names(raw.get("priors", {}), ["m", "sigma0", *infer], path, "priors",
-                           "the Weibull strength model",
-                           {n: "[strength]; list it in [strength] infer to infer it"
-                            for n in ("k_c", "xi") if n not in infer})
-        return StrengthSpec(d0_mm=_positive(section.get("d0_mm"), path, "strength.d0_mm"),
-                            priors=raw.get("priors", {}), infer=infer,
-                            k_c=float(section.get("k_c", 0.25)),
-                            xi=float(_positive(section.get("xi", 1.0), path, "strength.xi")))
-    if kind == "breakage_matrix":
-        conc = section.get("concentration", "shared")
-        if conc not in ("shared", "per_row"):
-            raise SceneError(f"must be 'shared' or 'per_row', got {conc!r}", path,
-                             "matrix.concentration")
-        return {"concentration": conc}
-    if kind == "triaxial":
-        return _triaxial_spec(section, raw, path)
-    if kind == "joint_triaxial_psd":
-        return _joint_spec(section, raw, path)
-    from .inference.markov import MarkovSpec, default_markov_priors
-    for key in ("d_min_mm", "d_max_mm", "d0_mm", "e0"):
-        if key not in section:
-            raise SceneError("a markov scene gives the initial grading d_min_mm, d_max_mm, "
-                             "the reference size d0_mm and the void ratio e0", path,
-                             f"markov.{key}")
-        _positive(section[key], path, f"markov.{key}")
-    if not section["d_min_mm"] < section["d_max_mm"]:
-        raise SceneError("d_min_mm must be below d_max_mm", path, "markov.d_min_mm")
-    infer_k_c = section.get("infer_k_c", False)
-    _check_prior_names(raw.get("priors", {}), [n for n in default_markov_priors(_ONE_LOAD)
-                                               if infer_k_c or n != "k_c"],
-                       path, "priors", "the Markov-chain model",
-                       None if infer_k_c else {"k_c": "[markov] k_c; set infer_k_c = true "
-                                                      "to infer it"})
-    return MarkovSpec(d_min=float(section["d_min_mm"]), d_max=float(section["d_max_mm"]),
-                      d0=float(section["d0_mm"]), e0=float(section["e0"]),
-                      xi=float(_positive(section.get("xi", 1.0), path, "markov.xi")),
-                      k_c=float(section.get("k_c", 0.0015)),
-                      infer_k_c=infer_k_c,
-                      stress_column=section.get("stress_column", "stress_kPa"),
-                      priors=raw.get("priors", {}))
-
-
-def _triaxial_spec(section: dict, raw: dict, path: Path) -> dict:
-    """The [triaxial] section, checked without importing JAX (the spec is built later)."""
-    from .constitutive.model import PARAM_NAMES
-
-    free = _str_list(section.get("free", []), path, "triaxial.free", set(PARAM_NAMES))
-    fixed = section.get("fixed", {})
-    for name, value in fixed.items():
-        if name not in PARAM_NAMES:
-            raise SceneError(f"unknown parameter{_did_you_mean(name, PARAM_NAMES)}; the model "
-                             f"has {list(PARAM_NAMES)}", path, f"triaxial.fixed.{name}")
-        if not isinstance(value, (int, float)) or isinstance(value, bool):
-            raise SceneError(f"a fixed parameter is a number, got {value!r}", path,
-                             f"triaxial.fixed.{name}")
-    for key in ("rtol", "atol", "max_steps", "predictive_draws"):
-        _positive(section.get(key), path, f"triaxial.{key}")
-    sampler = section.get("nuts_sampler", "pymc")
-    if sampler not in NUTS_SAMPLERS:
-        raise SceneError(f"must be 'pymc', 'numpyro' or 'blackjax', got {sampler!r}", path,
-                         "triaxial.nuts_sampler")
-    _jax_sampler_installed(sampler, path, "triaxial.nuts_sampler")
-    if ("truth_path" in section) != ("truth_material" in section):
-        raise SceneError("give both truth_path and truth_material (or neither)", path,
-                         "triaxial.truth_path")
-    spec = {"free": free, "fixed": {k: float(v) for k, v in fixed.items()},
-            "priors": raw.get("priors", {}), "rtol": float(section.get("rtol", 1e-6)),
-            "atol": float(section.get("atol", 1e-9)),
-            "max_steps": int(section.get("max_steps", 10000)), "nuts_sampler": sampler,
-            "predictive_draws": int(section.get("predictive_draws", 200)),
-            "truth_path": _resolve(path, section["truth_path"], "triaxial.truth_path")
-            if "truth_path" in section else None,
-            "truth_material": section.get("truth_material"),
-            "residuals": section.get("residuals", RESIDUAL_DEFAULT),
-            "k0": None if "k0" not in section else float(section["k0"]),
-            "test_effects": bool(section.get("test_effects", False))}
-    from .inference.triaxial_spec import TriaxialSpec
-    try:
-        TriaxialSpec(free=spec["free"], fixed=spec["fixed"], priors=spec["priors"],
-                     residuals=spec["residuals"], k0=spec["k0"],
-                     test_effects=spec["test_effects"]).check(path)
-    except SceneError as exc:
-        raise SceneError(exc.rule, path, exc.key) from None
-    return spec
-
-
-def _joint_spec(section: dict, raw: dict, path: Path) -> dict:
-    """[triaxial] and [psd_after_tests] of a joint scene, checked without importing JAX;
-    the [priors] of the sieve block (``PSD_PRIORS``) go to the latter."""
-    from .inference.joint_spec import PSD_PRIORS
-
-    priors = raw.get("priors", {})
-    if "lambda_p" in priors:
-        raise SceneError("the lambda_p of the curves after the tests follow from B_lambda; "
-                         "the initial grading's takes its prior as priors.lambda_pi", path,
-                         "priors.lambda_p")
-    du = section.get("du", 2.6)
-    if not 0 < du < 3:
-        raise SceneError(f"the ultimate fractal dimension is in (0, 3), got {du}", path,
-                         "psd_after_tests.du")
-    resolution = section.get("resolution", 1e-3)
-    if not 0 < resolution <= 0.05:
-        raise SceneError(f"must be in (0, 0.05] (fraction of mass), got {resolution}", path,
-                         "psd_after_tests.resolution")
-    triaxial = {k: v for k, v in priors.items() if k not in PSD_PRIORS}
-    spec = _triaxial_spec(raw.get("triaxial", {}), {**raw, "priors": triaxial}, path)
-    spec["psd"] = {"du": float(du), "resolution": float(resolution),
-                   "dmax_mm": _positive(section.get("dmax_mm"), path,
-                                        "psd_after_tests.dmax_mm"),
-                   "priors": {k: v for k, v in priors.items() if k in PSD_PRIORS}}
-    return spec
 
 
 def _psd_spec(raw: dict, path: Path) -> CalibrationSpec:
@@ -690,12 +461,12 @@ def _psd_spec(raw: dict, path: Path) -> CalibrationSpec:
     model = raw.get("model", {})
     psd = model.get("psd", "tong")
     if psd not in MODELS:
-        raise SceneError(f"unknown PSD model '{psd}'{_did_you_mean(psd, MODELS)}; choose from "
+        raise SceneError(f"unknown PSD model '{psd}'{did_you_mean(psd, MODELS)}; choose from "
                          f"{sorted(MODELS)}", path, "model.psd")
     lik = raw.get("likelihood", {})
     kind = lik.get("kind", "dirichlet_multinomial")
     if kind not in LIKELIHOODS:
-        raise SceneError(f"unknown likelihood '{kind}'{_did_you_mean(kind, LIKELIHOODS)}; "
+        raise SceneError(f"unknown likelihood '{kind}'{did_you_mean(kind, LIKELIHOODS)}; "
                          f"choose from {list(LIKELIHOODS)}", path, "likelihood.kind")
     resolution = lik.get("resolution", 1e-3)
     if not 0 < resolution <= 0.05:
@@ -707,37 +478,21 @@ def _psd_spec(raw: dict, path: Path) -> CalibrationSpec:
                          f"{floor}", path, "likelihood.class_floor")
     noise = tuple(NOISE_PARAMETERS.values())
     params = set(MODELS[psd].params) | set(noise)
-    shared = _str_list(model.get("shared", []), path, "model.shared", params)
+    shared = str_list(model.get("shared", []), path, "model.shared", params)
     return CalibrationSpec(
         model=psd, likelihood=kind, priors=raw.get("priors", {}),
         shared=tuple(shared) + (() if lik.get("noise_per_sample", False) else noise),
-        dmax_mm=_positive(model.get("dmax_mm"), path, "model.dmax_mm"),
+        dmax_mm=positive(model.get("dmax_mm"), path, "model.dmax_mm"),
         resolution=float(resolution),
         class_floor=None if floor is None else float(floor),
-        d_interp=_choice(raw.get("data", {}).get("d_interp", "log"), INTERPOLATIONS, path,
+        d_interp=choice(raw.get("data", {}).get("d_interp", "log"), INTERPOLATIONS, path,
                          "data.d_interp"),
-        fredlund_dm_mm=_positive(model.get("fredlund_dm_mm", 0.001), path,
+        fredlund_dm_mm=positive(model.get("fredlund_dm_mm", 0.001), path,
                                  "model.fredlund_dm_mm"))
 
 
-def _psd_prior_names(spec: CalibrationSpec, evolution: EvolutionSpec | None,
-                     path: Path) -> None:
-    """[priors] of a PSD scene: parameters of the model and likelihood, each with a prior.
-
-    A PSD parameter that follows an evolution law has no prior of its own (its law
-    parameters take theirs in ``[evolution.<parameter>.priors]``).
-    """
-    laws = {t: f"[evolution.{t}] law; its law parameters take priors in "
-               f"[evolution.{t}.priors]" for t in (evolution.laws if evolution else ())}
-    free = [p for p in MODELS[spec.model].params if p not in laws]
-    free.append(NOISE_PARAMETERS[spec.likelihood])
-    what = f"model '{spec.model}' with the {spec.likelihood} likelihood"
-    _check_prior_names(spec.priors, free, path, "priors", what, laws)
-    _check_defaults(free, default_priors(spec.model, 1.0), spec.priors, path, "priors", what)
-
-
 def _compare(raw: dict, path: Path, spec: CalibrationSpec, evolution) -> tuple[str, ...]:
-    compare = _str_list(raw.get("compare", {}).get("models", []), path, "compare.models",
+    compare = str_list(raw.get("compare", {}).get("models", []), path, "compare.models",
                         set(MODELS))
     if compare and spec.likelihood != "dirichlet_multinomial":
         raise SceneError("model comparison needs the dirichlet_multinomial likelihood",
@@ -755,7 +510,7 @@ def _samples(data: dict, path: Path) -> tuple[str, ...] | None:
     samples = data.get("samples")
     if samples is None:
         return None
-    samples = _str_list(samples, path, "data.samples")
+    samples = str_list(samples, path, "data.samples")
     if not samples or len(set(samples)) != len(samples):
         raise SceneError(f"must list distinct sample names, got {list(samples)}; omit "
                          "it to use every curve in the file", path, "data.samples")
@@ -864,7 +619,7 @@ def _data_formats(data: dict, path: Path) -> dict | None:
                 raise SceneError(f"must be a sheet name or a position >= 1, got {value!r}",
                                  path, f"{key}.{name}")
             if name == "header_line" or (name == "sheet" and not isinstance(value, str)):
-                _positive(value, path, f"{key}.{name}")
+                positive(value, path, f"{key}.{name}")
             kwargs[name] = value
         if "cleaning" in kwargs:
             try:
@@ -879,12 +634,12 @@ def _data_formats(data: dict, path: Path) -> dict | None:
 def _data_paths(data: dict, path: Path) -> tuple[Path, ...]:
     """``[data] path``: one file, or (triaxial scenes) a list of files, one test or more each."""
     files = data["path"] if isinstance(data["path"], list) else [data["path"]]
-    files = _str_list(files, path, "data.path")
+    files = str_list(files, path, "data.path")
     if not files:
         raise SceneError("list at least one data file", path, "data.path")
     if len(set(files)) != len(files):
         raise SceneError(f"a file is listed twice: {list(files)}", path, "data.path")
-    return tuple(_resolve(path, f, "data.path") for f in files)
+    return tuple(resolve(path, f, "data.path") for f in files)
 
 
 _NAME = re.compile(r"\w[\w.+ -]*")
@@ -900,15 +655,6 @@ def _folder_name(name: str, path: Path) -> str:
                          "use letters, digits, spaces and . _ + - only, starting with a "
                          "letter or digit (no / or ..)", path, "scene.name")
     return name
-
-
-def _resolve(path: Path, name: str, key: str) -> Path:
-    """``name`` (a path relative to the scene file's folder) made absolute; a symlink
-    loop is a SceneError naming ``key``."""
-    try:
-        return (path.parent / name).resolve()
-    except (RuntimeError, OSError) as exc:   # RuntimeError: "Symlink loop from ..."
-        raise SceneError(f"data file {name} cannot be resolved ({exc})", path, key) from None
 
 
 def _check_files(scene: Scene) -> None:
@@ -946,30 +692,28 @@ def load_scene(path) -> Scene:
     _check_types(raw, path)
     if "path" not in raw.get("data", {}):
         raise SceneError("a scene needs its data file: [data] path = \"...\"", path, "data.path")
-    scene_kind = _kind(raw, path)
+    kind = _kind(raw, path)
     for name, prior in raw.get("priors", {}).items():
         _check_prior(prior, path, f"priors.{name}")
     spec = _psd_spec(raw, path)
     evolution = _evolution(raw, path, spec.model)
-    if scene_kind == "psd":
-        _psd_prior_names(spec, evolution, path)
     compare = _compare(raw, path, spec, evolution)
     _check_units(raw, path)
     name = _folder_name(raw.get("scene", {}).get("name", path.stem), path)
     data = raw["data"]
     data_paths = _data_paths(data, path)
-    extra = {f"{k}_path": _resolve(path, data[k], f"data.{k}") if k in data else None
+    extra = {f"{k}_path": resolve(path, data[k], f"data.{k}") if k in data else None
              for k in ("oedometer", "mixtures", "isotropic", "psd")}
     scene = Scene(
         path=path, name=name, description=raw.get("scene", {}).get("description", ""),
         data_path=data_paths[0], data_paths=data_paths,
         formats=_data_formats(data, path),
         samples=_samples(data, path),
-        spec=spec, sampler=_sampler(raw, path, scene_kind), compare=compare,
+        spec=spec, sampler=_sampler(raw, path, kind), compare=compare,
         output_dir=Path(raw.get("output", {}).get("dir", Path("reports") / name)),
-        evolution=evolution, indices=_indices(raw, path, spec.model), kind=scene_kind,
-        kind_spec=None if scene_kind == "psd" else _kind_spec(scene_kind, raw, path),
-        replicates=None if "replicates" not in data else _str_list(
+        evolution=evolution, indices=_indices(raw, path, spec.model), kind=kind.name,
+        kind_spec=kind.parse_spec(raw, path, spec, evolution),
+        replicates=None if "replicates" not in data else str_list(
             data["replicates"], path, "data.replicates"), **extra)
     _check_files(scene)
     return scene

@@ -51,7 +51,8 @@ from _benchutil import OUT_DIR, REPO, run_info, write_json, write_text
 from bayesgran.inference import triaxial as tx
 from bayesgran.inference.band_check import band_coverage
 from bayesgran.inference.store import write_netcdf
-from bayesgran.kinds import _triaxial_spec, load_data
+from bayesgran.kinds import load_data
+from bayesgran.kinds.triaxial import triaxial_spec
 from bayesgran.scene import load_scene
 
 SCENE = REPO / "models" / "dobrany_triaxial.toml"
@@ -207,7 +208,7 @@ def main(argv=None) -> None:
 
 def _spec(scene, model: str):
     residuals, test_effects = MODELS[model]
-    return dataclasses.replace(_triaxial_spec(scene), residuals=residuals,
+    return dataclasses.replace(triaxial_spec(scene), residuals=residuals,
                                test_effects=test_effects)
 
 

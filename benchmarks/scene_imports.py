@@ -63,8 +63,8 @@ def scene_model(scene, data):
         from bayesgran.inference.markov import build_markov_model
         return build_markov_model(data, scene.kind_spec, source)[0]
     from bayesgran.inference.triaxial import build_triaxial_model, programme
-    from bayesgran.kinds import _triaxial_spec
-    return build_triaxial_model(programme(*data), _triaxial_spec(scene), source)
+    from bayesgran.kinds.triaxial import triaxial_spec
+    return build_triaxial_model(programme(*data), triaxial_spec(scene), source)
 
 
 def _child(scene_path: str) -> None:

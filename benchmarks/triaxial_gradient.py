@@ -28,7 +28,8 @@ from _benchutil import OUT_DIR, REPO, write_json
 from bayesgran.constitutive import CAMBRIA_SAND, CHANGHE_ROCKFILL
 from bayesgran.constitutive.adaptive import simulate_programme_adaptive
 from bayesgran.inference import triaxial as tx
-from bayesgran.kinds import _triaxial_spec, load_data
+from bayesgran.kinds import load_data
+from bayesgran.kinds.triaxial import triaxial_spec
 from bayesgran.scene import load_scene
 
 TRUTH = {"rockfill_triaxial": CHANGHE_ROCKFILL, "cambria_triaxial": CAMBRIA_SAND}
@@ -45,7 +46,7 @@ def main():
     results = {}
     for name, truth in TRUTH.items():
         scene = load_scene(REPO / "models" / f"{name}.toml")
-        spec = _triaxial_spec(scene)
+        spec = triaxial_spec(scene)
         prog = tx.programme(*load_data(scene))
         x = np.array([getattr(truth, n) for n in spec.free_in_order])
 

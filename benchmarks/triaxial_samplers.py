@@ -29,13 +29,14 @@ from _benchutil import OUT_DIR, REPO, run_info, write_json
 from bayesgran._arviz import az
 from bayesgran.constitutive import CHANGHE_ROCKFILL
 from bayesgran.inference import triaxial as tx
-from bayesgran.kinds import _triaxial_spec, load_data
+from bayesgran.kinds import load_data
+from bayesgran.kinds.triaxial import triaxial_spec
 from bayesgran.scene import load_scene
 
 
 def run(sampler_name: str, draws: int, tune: int, chains: int) -> dict:
     scene = load_scene(REPO / "models" / "rockfill_triaxial.toml")
-    spec = _triaxial_spec(scene)
+    spec = triaxial_spec(scene)
     settings = dataclasses.replace(scene.sampler, draws=draws, tune=tune, chains=chains,
                                    progressbar=False)
     model = tx.build_triaxial_model(tx.programme(*load_data(scene)), spec)

@@ -200,7 +200,7 @@ def test_shipped_joint_scene_is_valid_without_jax_import():
 
 @pytest.mark.parametrize("edit, key, fragment", [
     ((f'psd = "{DATA}/changhe_rockfill_psd_after_tests.csv"\n', ""), "data.psd",
-     "names the sieve curves"),
+     "needs \\[data\\] psd"),
     (("du = 2.7", "du = 3.2"), "psd_after_tests.du", "in \\(0, 3\\)"),
     (("du = 2.7", "dmax = 60.0"), "psd_after_tests.dmax", "unknown key"),
     (("du = 2.7", 'dmax_mm = "6 cm"'), "psd_after_tests.dmax_mm", "dmax_mm = 60"),
@@ -225,7 +225,7 @@ def test_psd_block_belongs_to_joint_scenes(tmp_path):
         load_scene(write_scene(tmp_path, text))
     assert err.value.key == "psd_after_tests"
     text = text.replace("[psd_after_tests]\ndu = 2.7\n", "")
-    with pytest.raises(SceneError, match="only such a scene") as err:
+    with pytest.raises(SceneError, match="psd is a key of joint_triaxial_psd scenes") as err:
         load_scene(write_scene(tmp_path, text))
     assert err.value.key == "data.psd"
 

@@ -170,14 +170,14 @@ def test_fredlund_below_its_minimum_size_is_a_scene_error_naming_the_key():
 def test_a_start_with_minus_inf_log_density_is_refused_before_sampling():
     import pymc as pm
 
-    from bayesgran.cli import _check_start
+    from bayesgran.kinds.psd import check_start
     from bayesgran.errors import SceneError
 
     with pm.Model() as model:
         x = pm.Normal("x", 0.0, 1.0)
         pm.Potential("impossible", pm.math.switch(x > -1.0, -np.inf, 0.0))
     with pytest.raises(SceneError, match="start gives log density -inf for impossible"):
-        _check_start(model, CalibrationSpec())
+        check_start(model, CalibrationSpec())
 
 
 def test_informative_log_likelihood_keeps_the_other_terms_of_a_joint_model():

@@ -17,7 +17,7 @@ import xarray as xr
 
 from bayesgran._arviz import az
 from bayesgran.constitutive import model as cm
-from bayesgran.report.kinds import build_kind_report
+from bayesgran.kinds import report as write_report
 from bayesgran.report.triaxial import (
     e_lnp_figure,
     lag1_autocorrelation,
@@ -201,7 +201,7 @@ def _rows(page: str) -> dict[str, list[str]]:
 
 def test_report_has_sections_figures_and_parameter_table(tmp_path, idata):
     out = tmp_path / "report"
-    path = build_kind_report(idata, out, "synthetic triaxial")
+    path = write_report(idata, out, "synthetic triaxial")
     page = path.read_text()
     for heading in ("Triaxial tests: observed curves and posterior predictive bands",
                     "Residuals: observed minus the posterior median model",
@@ -298,7 +298,7 @@ def test_failed_predictive_draw_is_left_out_of_the_bands(tmp_path, idata):
 
 def test_older_layout_and_unknown_truth(tmp_path):
     idata = make_idata(np.random.default_rng(1), truth=None, old_layout=True)
-    page = build_kind_report(idata, tmp_path, None).read_text()
+    page = write_report(idata, tmp_path, None).read_text()
     rows = _rows(page)
     assert "truth" not in rows["M"] and "90 % covers truth" not in rows["M"]
     assert all(r["truth"] is None and r["covered"] is None for r in parameter_summary(idata))
@@ -317,7 +317,7 @@ def test_every_calibrated_quantity_is_traced(tmp_path, idata, monkeypatch):
         return real(data, var_names=var_names, **kw)
 
     monkeypatch.setattr(az, "plot_trace", spy)
-    page = build_kind_report(idata, tmp_path, None).read_text()
+    page = write_report(idata, tmp_path, None).read_text()
     params = triaxial_params(idata)
     assert len(params) == 8 and traced == params
     assert "Traces of all 8 calibrated quantities, in 2 figures of up to 6: " in page
@@ -489,7 +489,7 @@ def test_e_lnp_oedometer_without_isotropic_data(tmp_path):
     # the NetCDF round trip keeps it reportable
     path = tmp_path / "posterior.nc"
     idata.to_netcdf(path)
-    assert build_kind_report(az.from_netcdf(path), tmp_path / "r", None).exists()
+    assert write_report(az.from_netcdf(path), tmp_path / "r", None).exists()
 
 
 def test_report_module_does_not_import_jax():

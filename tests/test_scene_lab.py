@@ -107,7 +107,7 @@ path = ["{DATA}/bard1993_synthetic.csv", "{DATA}/coop2004_vs1_synthetic.csv"]
 path = "{DATA}/bard1993_synthetic.csv"
 oedometer = "{LAB}/OED_REC_1.csv"
 """
-    with pytest.raises(SceneError, match="triaxial scenes") as err:
+    with pytest.raises(SceneError, match="oedometer is a key of triaxial scenes") as err:
         load_scene(write_scene(tmp_path, text))
     assert err.value.key == "data.oedometer"
 
@@ -128,13 +128,13 @@ def test_unknown_residual_model_is_refused(tmp_path):
 
 
 def test_test_effects_reach_the_spec_and_must_be_a_boolean(tmp_path):
-    from bayesgran.kinds import _triaxial_spec
+    from bayesgran.kinds.triaxial import triaxial_spec
 
     text = _lab_scene(["CID_REC_2.csv"]) + "test_effects = true\n"
-    spec = _triaxial_spec(load_scene(write_scene(tmp_path, text)))
+    spec = triaxial_spec(load_scene(write_scene(tmp_path, text)))
     assert spec.test_effects and "tau_q" in spec.noise_parameters
     plain = load_scene(write_scene(tmp_path, _lab_scene(["CID_REC_2.csv"])))
-    assert not _triaxial_spec(plain).test_effects
+    assert not triaxial_spec(plain).test_effects
     with pytest.raises(SceneError) as err:
         load_scene(write_scene(tmp_path, _lab_scene(["CID_REC_2.csv"])
                                + 'test_effects = "yes"\n'))

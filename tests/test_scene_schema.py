@@ -14,7 +14,6 @@ from pathlib import Path
 
 import pytest
 
-from bayesgran import scene as scene_module
 from bayesgran.errors import SceneError
 from bayesgran.scene import load_scene
 
@@ -178,8 +177,10 @@ def test_free_parameter_without_default_prior(tmp_path, monkeypatch):
         del priors["kappa_p"]
         return priors
 
-    default_priors = scene_module.default_priors
-    monkeypatch.setattr(scene_module, "default_priors", without_kappa)
+    import bayesgran.inference.priors as priors_module
+
+    default_priors = priors_module.default_priors
+    monkeypatch.setattr(priors_module, "default_priors", without_kappa)
     _refused(tmp_path, PSD, "priors.kappa_p", "has no default prior")
     given = PSD + '[priors]\nkappa_p = { dist = "LogNormal", mu = 0, sigma = 1 }\n'
     assert load_scene(write_scene(tmp_path, given)).spec.priors["kappa_p"]["dist"] == "LogNormal"

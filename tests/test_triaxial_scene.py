@@ -47,7 +47,7 @@ def test_triaxial_scene_errors_name_the_key(tmp_path, edit, key, fragment):
 
 def test_isotropic_key_belongs_to_triaxial_scenes(tmp_path):
     text = f'[data]\npath = "{DATA}/bard1993_synthetic.csv"\nisotropic = "x.csv"\n'
-    with pytest.raises(SceneError, match="triaxial scenes") as err:
+    with pytest.raises(SceneError, match="isotropic is a key of triaxial, joint_triaxial_psd scenes") as err:
         load_scene(write_scene(tmp_path, text))
     assert err.value.key == "data.isotropic"
 

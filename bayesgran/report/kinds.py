@@ -1,9 +1,11 @@
 """Reports of the non-PSD scene kinds, built from the results file alone.
 
-Weibull strength: the Weibull plot (mean ranks, classical line, posterior band);
-breakage matrix: the posterior matrix as a heat map with intervals and the
-mixture predictions; Markov chain: measured and replicated PSDs at every stress.
-Each report also has the parameter summary and a trace plot.
+Each kind (:mod:`bayesgran.kinds`) gives :func:`build_kind_report` its parameters and
+figures: Weibull strength the Weibull plot (mean ranks, classical line, posterior
+band); breakage matrix the posterior matrix as a heat map with intervals and the
+mixture predictions; Markov chain the measured and replicated PSDs at every stress;
+triaxial the sections of :mod:`bayesgran.report.triaxial`. Each report also has the
+parameter summary and trace plots.
 """
 
 from __future__ import annotations
@@ -22,11 +24,7 @@ from ..inference.store import atomic_write_bytes, atomic_write_text
 from .figures import _arviz_plotting
 from .provenance import provenance_section, status_banner
 
-__all__ = ["build_kind_report"]
-
-_PARAMS = {"weibull": ["m", "sigma0", "k_c", "xi"],
-           "breakage_matrix": ["concentration"],
-           "markov": ["m", "sigma0", "a", "b", "k_c", "concentration"]}
+__all__ = ["build_kind_report", "weibull_figures", "matrix_figures", "markov_figures"]
 
 
 def _png(fig, out_dir: Path, name: str) -> str:
@@ -37,7 +35,8 @@ def _png(fig, out_dir: Path, name: str) -> str:
     return f'<img alt="{name}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
 
 
-def _weibull_figures(idata, out_dir):
+def weibull_figures(idata, out_dir) -> list[tuple[str, str]]:
+    """The Weibull plot: [(heading, img tag)]."""
     from ..io_crushing import crushing_tests
     from ..strength.plots import plot_weibull
 
@@ -50,7 +49,8 @@ def _weibull_figures(idata, out_dir):
     return [("Weibull plot", _png(fig, out_dir, "weibull"))]
 
 
-def _matrix_figures(idata, out_dir):
+def matrix_figures(idata, out_dir) -> list[tuple[str, str]]:
+    """The posterior breakage matrix and each mixture's prediction."""
     from ..evolution.matrix_plots import plot_breakage_matrix, plot_mixture_predictions
 
     out = []
@@ -66,7 +66,8 @@ def _matrix_figures(idata, out_dir):
     return out
 
 
-def _markov_figures(idata, out_dir):
+def markov_figures(idata, out_dir) -> list[tuple[str, str]]:
+    """Measured and replicated PSDs at every stress."""
     cd, pp = idata.constant_data, idata.posterior_predictive
     sizes = cd["size_class_all"].values
     fig = Figure(figsize=(8, 5.5))
@@ -88,12 +89,6 @@ def _markov_figures(idata, out_dir):
     ax.legend(title="vertical stress (dots: data; line, band: posterior predictive median, "
               "90 %)", fontsize=8, title_fontsize=8, loc="upper left")
     return [("PSD after 1D compression", _png(fig, out_dir, "psd_evolution"))]
-
-
-def _triaxial_figures(idata, out_dir):
-    from .triaxial import triaxial_sections
-
-    return triaxial_sections(idata, out_dir)
 
 
 TRACE_ROWS = 6
@@ -118,21 +113,14 @@ def _traces(idata, params, out_dir: Path) -> str:
         "chain; right: the draws in order.</p>")
 
 
-def build_kind_report(idata, out_dir, title: str | None = None) -> Path:
-    """Write ``out_dir/report.html`` (+ figures/) for a weibull, breakage_matrix, markov
-    or triaxial result; returns the path of the report."""
+def build_kind_report(idata, out_dir, title: str | None, params: list[str],
+                      figures: list[tuple[str, str]]) -> Path:
+    """Write ``out_dir/report.html`` (+ figures/) of a non-PSD result: the summary and
+    traces of ``params``, then ``figures`` ((heading, html) pairs, made by the kind);
+    returns the path of the report."""
     out_dir = Path(out_dir)
     kind = idata.posterior.attrs["scene_kind"]
-    if kind == "triaxial":
-        from .triaxial import triaxial_params
-
-        params = triaxial_params(idata)
-    else:
-        params = [p for p in _PARAMS[kind] if p in idata.posterior]
-    if kind == "breakage_matrix":
-        params += sorted(v for v in idata.posterior if v.startswith("theta_row"))
-    figures = {"weibull": _weibull_figures, "breakage_matrix": _matrix_figures,
-               "markov": _markov_figures, "triaxial": _triaxial_figures}[kind](idata, out_dir)
+    figures = list(figures)
     summary = az.summary(idata, var_names=params, hdi_prob=0.9)
     flagged = summary[(summary["r_hat"] > RHAT_MAX) | (summary["ess_bulk"] < ESS_MIN)]
     figures.append(("Traces", _traces(idata, params, out_dir)))

@@ -12,11 +12,11 @@ and the PSD adapter), :mod:`~bayesgran.study.replicate` (one replicate and its f
 (the statistics on arrays). Dask is imported only when replicates run.
 """
 
-from .adapters import ADAPTERS, PsdAdapter, RecoveryAdapter, draw_truth, make_adapter
+from .adapters import PsdAdapter, RecoveryAdapter, draw_truth, make_adapter
 from .replicate import StudyConfig, input_digests, run_replicate
 from .runner import StudyMismatchError, run_study
 from .summary import summarise
 
-__all__ = ["ADAPTERS", "PsdAdapter", "RecoveryAdapter", "StudyConfig", "StudyMismatchError",
+__all__ = ["PsdAdapter", "RecoveryAdapter", "StudyConfig", "StudyMismatchError",
            "draw_truth", "input_digests", "make_adapter", "run_replicate", "run_study",
            "summarise"]

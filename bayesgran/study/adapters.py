@@ -2,9 +2,9 @@
 
 The protocol
 ------------
-An adapter is built from a validated scene and its data by the factory registered
-for the scene's kind in :data:`ADAPTERS` (``factory(scene, data) -> adapter``) and
-offers:
+An adapter is built from a validated scene and its data by the
+``recovery_adapter(scene, data)`` method of the scene's kind
+(:class:`bayesgran.kinds.SceneKind`) and offers:
 
 ``parameters : tuple[str, ...]``
     Names of the scalar parameters the study checks, one name per scalar (a
@@ -41,7 +41,7 @@ scene path to the Dask workers, and each worker builds (and caches) its own adap
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Mapping, Protocol
+from typing import Mapping, Protocol
 
 import numpy as np
 import xarray as xr
@@ -52,7 +52,7 @@ from ..inference.priors import default_priors, draw_prior
 from ..inference.sieve import SieveArrays, class_probabilities, sieve_arrays, simulate_passing
 from ..io import sieve_curve
 
-__all__ = ["RecoveryAdapter", "PsdAdapter", "ADAPTERS", "make_adapter", "draw_truth"]
+__all__ = ["RecoveryAdapter", "PsdAdapter", "make_adapter", "draw_truth"]
 
 class RecoveryAdapter(Protocol):
     """The part of a recovery study that depends on the scene kind (module docstring)."""
@@ -192,21 +192,7 @@ class PsdAdapter:
                                                       "units": "mm"})})
 
 
-def _triaxial_adapter(scene, data):
-    """:class:`bayesgran.study.triaxial.TriaxialAdapter` (imports JAX, so only here)."""
-    from .triaxial import TriaxialAdapter
-    return TriaxialAdapter.from_scene(scene, data)
-
-
-ADAPTERS: dict[str, Callable] = {"psd": PsdAdapter.from_scene, "triaxial": _triaxial_adapter}
-"""Scene kind -> ``factory(scene, data) -> adapter`` (see the module docstring). A
-factory whose adapter needs JAX imports its module inside the factory, so that a PSD
-study never loads JAX."""
-
-
 def make_adapter(scene, data) -> RecoveryAdapter:
     """The recovery adapter of a scene's kind; a clear error for kinds without one."""
-    if scene.kind not in ADAPTERS:
-        raise SceneError(f"recovery studies are implemented for the scene kinds "
-                         f"{sorted(ADAPTERS)}, not '{scene.kind}'", scene.path, "scene.kind")
-    return ADAPTERS[scene.kind](scene, data)
+    from ..kinds import get_kind
+    return get_kind(scene.kind, scene.path).recovery_adapter(scene, data)

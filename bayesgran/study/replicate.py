@@ -71,6 +71,10 @@ class StudyConfig:
     command : tuple of str
         The command line that started (or resumed) the study, for the provenance of
         the files; not part of the manifest.
+    kinds : mapping
+        The scene's kind when it is not one bayesgran ships (name -> ``"module:Class"``,
+        :func:`bayesgran.kinds.added_kinds`): each worker registers it before reading
+        the scene (the module must import there); not part of the manifest.
     """
 
     scene_path: str
@@ -82,6 +86,7 @@ class StudyConfig:
     fixed: Mapping[str, float] = field(default_factory=dict)
     out_dir: str = "."
     command: tuple[str, ...] = ()
+    kinds: Mapping[str, str] = field(default_factory=dict)
 
     def manifest(self) -> dict:
         """The settings a resumed study must share with the one it continues."""
@@ -135,6 +140,10 @@ def _cached_scene(scene_path: str, digests: tuple[tuple[str, str], ...]):
 
 def study_scene(config: StudyConfig):
     """``(scene, adapter)`` of the study's scene, built once per process."""
+    from ..kinds import register_kind
+
+    for name, target in config.kinds.items():
+        register_kind(name, target)
     return _cached_scene(config.scene_path, tuple(sorted(config.input_sha256.items())))
 
 

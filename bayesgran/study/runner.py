@@ -32,6 +32,7 @@ from typing import Callable, Mapping
 from .. import __version__
 from ..errors import BayesgranError
 from ..inference.store import ResultExistsError, atomic_write_text
+from ..kinds import added_kinds
 from .adapters import make_adapter
 from .replicate import (StudyConfig, input_digests, read_replicate, reads_back, replicate_path,
                         run_replicate, study_scene)
@@ -121,7 +122,8 @@ def configure(scene, data, n_replicates: int, base_seed: int | None = None,
                        input_sha256=input_digests(scene), n_replicates=int(n_replicates),
                        base_seed=int(seed), sampler=sampler, sbc_draws=int(sbc_draws),
                        fixed={k: float(v) for k, v in fixed.items()},
-                       out_dir=str(out.resolve()), command=tuple(command))
+                       out_dir=str(out.resolve()), command=tuple(command),
+                       kinds=added_kinds(scene.kind))
 
 
 def _differences(old: dict, new: dict) -> list[str]:

@@ -65,10 +65,10 @@ class TriaxialAdapter:
     def from_scene(cls, scene, data) -> "TriaxialAdapter":
         """The adapter of a validated triaxial scene and its (tests, isotropic[,
         oedometer]) data."""
-        from ..kinds import _triaxial_spec
+        from ..kinds.triaxial import triaxial_spec
 
         tests, isotropic, *oedometer = data
-        return cls(_triaxial_spec(scene), tuple(tests), tuple(isotropic),
+        return cls(triaxial_spec(scene), tuple(tests), tuple(isotropic),
                    scene.kind_spec["nuts_sampler"], str(scene.path),
                    tuple(oedometer[0]) if oedometer else ())
 

@@ -137,10 +137,10 @@ def verify(folder: Path, data, truth: dict[str, float]) -> None:
 
 def outside_box(truth: dict[str, float]) -> dict[str, list[float]]:
     """Free parameters whose truth lies outside GrainLearning's box: name -> [lo, hi]."""
-    from bayesgran.kinds import _triaxial_spec
+    from bayesgran.kinds.triaxial import triaxial_spec
     from bayesgran.scene import load_scene
 
-    spec = _triaxial_spec(load_scene(rockfill.SCENE))
+    spec = triaxial_spec(load_scene(rockfill.SCENE))
     lo, hi = rockfill.prior_bounds(spec)
     return {n: [float(a), float(b)] for n, a, b in zip(spec.free_in_order, lo, hi)
             if not a <= truth[n] <= b}

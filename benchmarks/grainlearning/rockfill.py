@@ -112,10 +112,10 @@ def load_replicate(name: str, triaxial, isotropic, truth_csv, scene=SCENE) -> Re
     the rockfill scene (its own data paths are not used)."""
     from bayesgran.io_triaxial import read_isotropic_csv, read_triaxial_csv
     from bayesgran.inference.triaxial import programme, read_truth
-    from bayesgran.kinds import _triaxial_spec
+    from bayesgran.kinds.triaxial import triaxial_spec
     from bayesgran.scene import load_scene
 
-    spec = _triaxial_spec(load_scene(scene))
+    spec = triaxial_spec(load_scene(scene))
     prog = programme(read_triaxial_csv(triaxial), read_isotropic_csv(isotropic))
     truth = read_truth(truth_csv, MATERIAL)
     obs, mask, names = _rows(prog)
