@@ -306,11 +306,11 @@ def test_an_output_folder_that_cannot_be_written_is_refused_first(tmp_path, caps
                                                                  no_sampling, out, fragment):
     """Issue 16, hole 3: run failed in open_run (FileExistsError, NotADirectoryError,
     PermissionError) after the model had been built; now one line, before it is."""
-    import bayesgran.cli as cli
+    import bayesgran.api as api
 
     def built(*args, **kwargs):
         raise AssertionError("the model was built before the output folder was checked")
-    monkeypatch.setattr(cli, "_check_model", built)
+    monkeypatch.setattr(api, "_check_model", built)
     target = out(tmp_path)
     before = sorted(p.name for p in tmp_path.iterdir())
     assert main(["run", str(DEMO), "--out", str(target)]) == 2

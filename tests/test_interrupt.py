@@ -283,7 +283,7 @@ def test_an_interrupt_before_any_draw_names_the_earlier_partial_file(tmp_path, c
                                                                     monkeypatch):
     """Issue 16, hole 12: 'nothing written' said nothing of the earlier partial file,
     which stays."""
-    import bayesgran.cli as cli
+    import bayesgran.api as api
 
     class Stop:
         exit_code = 130
@@ -294,7 +294,7 @@ def test_an_interrupt_before_any_draw_names_the_earlier_partial_file(tmp_path, c
     out = tmp_path / "out"
     out.mkdir()
     partial_path(out / "posterior.nc").write_bytes(b"old partial draws")
-    monkeypatch.setattr(cli, "_sample", lambda *a, **k: None)
+    monkeypatch.setattr(api, "_sample", lambda *a, **k: None)
     monkeypatch.setattr("bayesgran.interrupt.interrupted", lambda: Stop())
     assert main(["run", str(write_scene(tmp_path)), "--out", str(out)]) == 130
     err = capsys.readouterr().err

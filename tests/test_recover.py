@@ -393,8 +393,11 @@ def test_a_study_summary_without_the_used_flag_is_refused_with_the_remedy(tmp_pa
 
 @pytest.mark.parametrize("fix", ["kappa_p", "kappa_p=abc"])
 def test_a_malformed_fix_option_is_refused(tmp_path, capsys, fix):
-    assert _recover(tmp_path / "study", "--fix", fix) == 2
-    assert "write name=value" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:  # an argument error, as argparse's own
+        _recover(tmp_path / "study", "--fix", fix)
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--fix: {fix}: write name=value" in err[0]
     assert not (tmp_path / "study").exists()
 
 

@@ -147,4 +147,7 @@ def test_killed_study_resumes_without_touching_finished_replicates(tmp_path):
                        sampler={"draws": 60, "tune": 60, "chains": 2}, sbc_draws=19,
                        out_dir=out)
     np.testing.assert_array_equal(study["truth"].values, _seeded_truths(config))
-    assert int(study["rank_counts"].sum()) == 3 * n
+    # tiny settings leave some replicates unconverged (R-hat > 1.1): out of the ranks
+    used = int(study.attrs["n_used"])
+    assert used + int(study.attrs["n_unconverged"]) == n and used >= 1
+    assert int(study["rank_counts"].sum()) == 3 * used

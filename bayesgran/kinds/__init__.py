@@ -20,8 +20,8 @@ from ..errors import SceneError
 from .base import SceneKind
 
 __all__ = ["REGISTRY", "SceneKind", "get_kind", "known_kinds", "register_kind",
-           "recovering_kinds", "added_kinds", "load_data", "check_model", "calibrate", "report", "uninformed",
-           "cleaning_records"]
+           "recovering_kinds", "added_kinds", "load_data", "check_model", "calibrate",
+           "report", "uninformed", "cleaning_records"]
 
 REGISTRY: dict[str, str] = {
     "psd": "bayesgran.kinds.psd:PsdKind",
