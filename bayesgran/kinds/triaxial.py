@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..errors import SceneError
 from .base import PRIORS, SceneKind, model_of
-from .sieve import Curves, data_format
+from .sieve import data_format, read_curves
 
 __all__ = ["TriaxialKind", "JointKind", "triaxial_spec", "RESIDUAL_DEFAULT"]
 
@@ -146,11 +146,8 @@ class JointKind(TriaxialKind):
 
     def load_data(self, scene):
         """(triaxial tests, isotropic tests, the sieve curves after the tests)."""
-        from ..io import read_sieve_csv
-
         tests, iso, _ = super().load_data(scene)
-        sieve = read_sieve_csv(scene.psd_path, **data_format(scene, "sieve"))
-        return tests, iso, Curves(sieve.curves, sieve.cleaning)
+        return tests, iso, read_curves(scene, scene.psd_path)
 
     def check_model(self, scene, data) -> list:
         from ..inference.joint import build_joint_model
