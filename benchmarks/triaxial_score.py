@@ -77,14 +77,28 @@ def _sampled_values(model, adapter, theta, p_ref) -> dict[str, float]:
     return out
 
 
+_FORWARD: dict = {}
+"""(id(model), variable) -> its compiled forward transform (compiled once per model)."""
+
+
 def _point(model, values) -> dict[str, np.ndarray]:
+    """``values`` (sampled variables by name, natural scale) as a point of the model's
+    value variables (transformed)."""
+    import pytensor
+    import pytensor.tensor as pt
+
     point = model.initial_point()
     for name, value in values.items():
         rv = model[name]
         transform = model.rvs_to_transforms[rv]
         x = np.asarray(value, dtype=float)
         if transform is not None:
-            x = transform.forward(x, *rv.owner.inputs).eval()
+            key = (id(model), name)
+            if key not in _FORWARD:
+                arg = pt.tensor(dtype="float64", shape=(None,) * rv.ndim)
+                _FORWARD[key] = pytensor.function([arg], transform.forward(
+                    arg, *rv.owner.inputs))
+            x = _FORWARD[key](x)
         point[model.rvs_to_values[rv].name] = np.asarray(x, dtype=float)
     return point
 

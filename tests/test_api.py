@@ -42,8 +42,9 @@ def test_validate_returns_the_line_the_command_prints():
 @pytest.mark.slow
 def test_a_scene_changed_in_python_runs_reports_and_is_not_overwritten(tmp_path):
     scene = load_scene(DEMO)
-    quick = replace(scene, sampler=replace(scene.sampler, draws=100, tune=100, chains=2,
-                                           cores=1, progressbar=False))
+    quick = replace(scene, compare=(),  # the Tong model alone, not the two it compares with
+                    sampler=replace(scene.sampler, draws=100, tune=100, chains=2, cores=1,
+                                    progressbar=False))
     posterior = bayesgran.run(quick, out=tmp_path / "nb")
     assert posterior == tmp_path / "nb" / "posterior.nc"
     idata = bayesgran.load_result(posterior)
