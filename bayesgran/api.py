@@ -109,6 +109,9 @@ def run(scene, out=None, *, force: bool = False, report: bool = True,
     shown = _warn_uninformed(scene, curves)
     sampler = scene.sampler if progressbar else replace(scene.sampler, progressbar=False)
     prov = provenance(scene, argv=argv)
+    edits = _edits(scene)
+    if edits:  # the scene file in the provenance is not all the run used
+        prov["scene_edits"] = f"{', '.join(edits)} changed in Python after reading the file"
     cleaned = cleaning_records(curves)
     if cleaned:  # what the readers' cleaning did to the data, in the provenance too
         prov["data_cleaning"] = "; ".join(
@@ -223,6 +226,18 @@ def recover(scene, replicates: int, *, out=None, seed: int | None = None,
     if report:
         build_study_report(path, path.parent)
     return path
+
+
+def _edits(scene) -> list[str]:
+    """The fields of ``scene`` that differ from its scene file's (a Scene changed with
+    ``dataclasses.replace``)."""
+    from dataclasses import fields
+
+    from .scene import load_scene
+
+    original = load_scene(scene.path)
+    return [f.name for f in fields(scene)
+            if getattr(scene, f.name) != getattr(original, f.name)]
 
 
 def _check_model(scene, curves, specs=None) -> list:

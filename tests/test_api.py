@@ -39,6 +39,15 @@ def test_validate_returns_the_line_the_command_prints():
     assert line.startswith(f"{DEMO}: valid; ") and "model tong" in line
 
 
+def test_a_scene_read_from_its_file_has_no_edits_and_a_changed_one_names_them():
+    from bayesgran.api import _edits
+
+    for path in sorted((ROOT / "models").glob("*.toml")):
+        assert _edits(load_scene(path)) == [], path.name
+    scene = load_scene(DEMO)
+    assert _edits(replace(scene, compare=())) == ["compare"]
+
+
 @pytest.mark.slow
 def test_a_scene_changed_in_python_runs_reports_and_is_not_overwritten(tmp_path):
     scene = load_scene(DEMO)
@@ -49,6 +58,9 @@ def test_a_scene_changed_in_python_runs_reports_and_is_not_overwritten(tmp_path)
     assert posterior == tmp_path / "nb" / "posterior.nc"
     idata = bayesgran.load_result(posterior)
     assert (idata.posterior.sizes["chain"], idata.posterior.sizes["draw"]) == (2, 100)
+    # the scene file in the provenance says 4 x 1000 draws: the edits are recorded
+    assert idata.posterior.attrs["prov_scene_edits"] == (
+        "sampler, compare changed in Python after reading the file")
     assert (tmp_path / "nb" / "report.html").exists()
     assert bayesgran.write_report(posterior, tmp_path / "again") == tmp_path / "again" / "report.html"
     with pytest.raises(ResultExistsError, match="--force"):

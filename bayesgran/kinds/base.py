@@ -4,7 +4,7 @@ A kind is one module of :mod:`bayesgran.kinds` with one subclass of
 :class:`SceneKind`, named in the registry (:data:`bayesgran.kinds.REGISTRY`). The
 module imports at its top only what reading a scene needs; the data readers, PyMC
 models, JAX and the report come in inside the methods, so a PSD scene never loads
-JAX and validating a scene loads no plotting library.
+JAX.
 """
 
 from __future__ import annotations
