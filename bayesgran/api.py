@@ -99,7 +99,9 @@ def run(scene, out=None, *, force: bool = False, report: bool = True,
     from .interrupt import interrupted, interruptible
     from .kinds import cleaning_records
     from .provenance import provenance, stamp
+    from .scene import Scene
 
+    changed_in_python = isinstance(scene, Scene)
     scene, curves = load(scene)
     out_dir = check_output_dir(Path(out) if out else scene.output_dir)
     target = out_dir / "posterior.nc"
@@ -109,7 +111,7 @@ def run(scene, out=None, *, force: bool = False, report: bool = True,
     shown = _warn_uninformed(scene, curves)
     sampler = scene.sampler if progressbar else replace(scene.sampler, progressbar=False)
     prov = provenance(scene, argv=argv)
-    edits = _edits(scene)
+    edits = _edits(scene) if changed_in_python else []
     if edits:  # the scene file in the provenance is not all the run used
         prov["scene_edits"] = f"{', '.join(edits)} changed in Python after reading the file"
     cleaned = cleaning_records(curves)

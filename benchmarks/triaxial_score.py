@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -77,8 +78,8 @@ def _sampled_values(model, adapter, theta, p_ref) -> dict[str, float]:
     return out
 
 
-_FORWARD: dict = {}
-"""(id(model), variable) -> its compiled forward transform (compiled once per model)."""
+_FORWARD: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+"""model -> {variable: its compiled forward transform} (compiled once per model)."""
 
 
 def _point(model, values) -> dict[str, np.ndarray]:
@@ -93,12 +94,12 @@ def _point(model, values) -> dict[str, np.ndarray]:
         transform = model.rvs_to_transforms[rv]
         x = np.asarray(value, dtype=float)
         if transform is not None:
-            key = (id(model), name)
-            if key not in _FORWARD:
+            forward = _FORWARD.setdefault(model, {})
+            if name not in forward:
                 arg = pt.tensor(dtype="float64", shape=(None,) * rv.ndim)
-                _FORWARD[key] = pytensor.function([arg], transform.forward(
+                forward[name] = pytensor.function([arg], transform.forward(
                     arg, *rv.owner.inputs))
-            x = _FORWARD[key](x)
+            x = forward[name](x)
         point[model.rvs_to_values[rv].name] = np.asarray(x, dtype=float)
     return point
 

@@ -7,8 +7,7 @@ Everything that depends on the kind asks :func:`get_kind`; a name the registry d
 not hold is refused with the list of known kinds. :func:`register_kind` adds a kind
 (a plugin, or a test's toy kind).
 
-The functions below (:func:`load_data`, :func:`check_model`, :func:`calibrate`,
-:func:`uninformed`) are the kind's methods for a scene, for callers that hold a scene;
+The functions below (:func:`load_data`, :func:`calibrate`, :func:`uninformed`) are the kind's methods for a scene, for callers that hold a scene;
 :func:`report` those of a result.
 """
 
@@ -20,8 +19,8 @@ from ..errors import SceneError
 from .base import SceneKind
 
 __all__ = ["REGISTRY", "SceneKind", "get_kind", "known_kinds", "register_kind",
-           "recovering_kinds", "added_kinds", "load_data", "check_model", "calibrate",
-           "report", "uninformed", "cleaning_records"]
+           "recovering_kinds", "added_kinds", "load_data", "calibrate", "report",
+           "uninformed", "cleaning_records"]
 
 REGISTRY: dict[str, str] = {
     "psd": "bayesgran.kinds.psd:PsdKind",
@@ -48,12 +47,14 @@ def known_kinds() -> list[str]:
 
 
 def register_kind(name: str, target: str) -> None:
-    """Register (or replace) kind ``name`` as ``"module:Class"``."""
+    """Register (or replace) kind ``name`` as ``"module:Class"``; registering the same
+    target again keeps the loaded kind."""
     module, sep, cls = target.partition(":")
     if not (module and sep and cls):
         raise ValueError(f"register_kind({name!r}, {target!r}): write 'module:Class'")
-    REGISTRY[name] = target
-    _LOADED.pop(name, None)
+    if REGISTRY.get(name) != target:
+        REGISTRY[name] = target
+        _LOADED.pop(name, None)
 
 
 def added_kinds(name: str) -> dict[str, str]:
@@ -87,11 +88,6 @@ def recovering_kinds() -> list[str]:
 def load_data(scene):
     """The scene's data (:meth:`SceneKind.load_data` of its kind)."""
     return get_kind(scene.kind, scene.path).load_data(scene)
-
-
-def check_model(scene, data) -> list:
-    """The scene's PyMC model(s), built without sampling."""
-    return get_kind(scene.kind, scene.path).check_model(scene, data)
 
 
 def calibrate(scene, data, sampler):
