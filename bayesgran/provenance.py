@@ -30,7 +30,6 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
-import xarray as xr
 
 from . import __version__
 
@@ -201,6 +200,8 @@ def stamp(result, prov: dict, *, ended: datetime | None = None,
     arviz.InferenceData or xarray.Dataset
         ``result``.
     """
+    import xarray as xr     # here, not at the top: reading a scene needs no xarray
+
     record = {**prov, "ended_utc": utc_iso(ended)}
     if isinstance(result, xr.Dataset):
         _write(result.attrs, record, interrupted)
@@ -230,6 +231,8 @@ def read_provenance(result) -> dict[str, str | int]:
     dict
         Empty when the result records no provenance (written before bayesgran did).
     """
+    import xarray as xr
+
     if not isinstance(result, xr.Dataset):
         groups = result.groups()
         result = result["posterior" if "posterior" in groups else groups[0]]

@@ -118,11 +118,10 @@ import numpy as np
 
 from .errors import SceneError
 from .evolution.laws import LAWS, get_law
-from .inference.calibrate import (NOISE_PARAMETERS, NUTS_SAMPLERS, SAMPLING_METHODS,
-                                  CalibrationSpec, SamplerSettings)
-from .inference.derived import IndexSpec
-from .inference.evolution import EvolutionSpec, LawSpec, default_law_priors
 from .inference.priors import ALLOWED_DISTS, prior_rule
+from .inference.psd_spec import (NOISE_PARAMETERS, CalibrationSpec, EvolutionSpec, IndexSpec,
+                                 LawSpec, default_law_priors)
+from .inference.sampler import NUTS_SAMPLERS, SAMPLING_METHODS, SamplerSettings
 from .inference.sieve import LIKELIHOODS
 from .psd.grading import INTERPOLATIONS
 from .psd.models import MODELS

@@ -71,7 +71,9 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _benchutil import (OUT_DIR, REPO, TONG_DMAX_MM, TONG_SIEVES_MM, Clock,  # noqa: E402
                         diagnostics, quiet_pymc, run_info, write_json, write_text)
 
-from bayesgran.inference.calibrate import CalibrationSpec, SamplerSettings, calibrate  # noqa: E402
+from bayesgran.inference.calibrate import calibrate  # noqa: E402
+from bayesgran.inference.psd_spec import CalibrationSpec  # noqa: E402
+from bayesgran.inference.sampler import SamplerSettings  # noqa: E402
 from bayesgran.inference.recovery import coverage, simulate_curves  # noqa: E402
 from bayesgran.psd.fit import fit_least_squares, fit_tong_iterative  # noqa: E402
 

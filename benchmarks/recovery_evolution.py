@@ -30,7 +30,7 @@ from _benchutil import (OUT_DIR, Clock, coverage_summary, diagnostics, quiet_pym
                         run_info, write_json)
 
 from bayesgran.evolution.laws import LAWS, lambda_initial_uniform  # noqa: E402
-from bayesgran.inference.calibrate import SamplerSettings  # noqa: E402
+from bayesgran.inference.sampler import SamplerSettings  # noqa: E402
 from bayesgran.inference.evolution import EvolutionSpec, LawSpec, calibrate_series  # noqa: E402
 from bayesgran.inference.recovery import replicate_series, simulate_curves  # noqa: E402
 

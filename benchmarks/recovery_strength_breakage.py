@@ -32,7 +32,7 @@ from _benchutil import (OUT_DIR, REPO, Clock, coverage_summary, diagnostics,  # 
 
 from bayesgran.evolution.assembly import VALIDATION_SETTINGS  # noqa: E402
 from bayesgran.evolution.matrix import read_breakage_matrices  # noqa: E402
-from bayesgran.inference.calibrate import SamplerSettings  # noqa: E402
+from bayesgran.inference.sampler import SamplerSettings  # noqa: E402
 from bayesgran.inference.markov import (MarkovSpec, _initial_fractions, calibrate_markov,  # noqa: E402
                                         simulate_compression)
 from bayesgran.inference.matrix import calibrate_breakage_matrix, simulate_replicates  # noqa: E402

@@ -60,7 +60,8 @@ from _benchutil import (OUT_DIR, TONG_DMAX_MM, TONG_SIEVES_MM, Clock, diagnostic
                         quiet_pymc, run_info, save_figure, write_json, write_text)
 
 import bayesgran.inference.recovery as recovery  # noqa: E402
-from bayesgran.inference.calibrate import CalibrationSpec, SamplerSettings  # noqa: E402
+from bayesgran.inference.psd_spec import CalibrationSpec  # noqa: E402
+from bayesgran.inference.sampler import SamplerSettings  # noqa: E402
 
 PARAMS = ("lambda_p", "kappa_p", "concentration")
 BOX = {"lambda_p": (0.1, 8.0), "kappa_p": (0.4, 2.5), "concentration": (300.0, 5000.0)}

@@ -17,7 +17,7 @@ import pytest
 
 from bayesgran.cli import main
 
-# the modules themselves (bayesgran.inference.calibrate is also the re-exported function)
+# the module itself (its function calibrate has the same name)
 CALIBRATE = importlib.import_module("bayesgran.inference.calibrate")
 COMPARE = importlib.import_module("bayesgran.inference.compare")
 

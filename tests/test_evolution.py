@@ -6,7 +6,7 @@ import pytest
 from bayesgran.errors import DataError, SceneError
 from bayesgran.evolution.laws import (LAWS, b_lambda_from_work, get_law,
                                       lambda_initial_uniform)
-from bayesgran.inference.calibrate import SamplerSettings
+from bayesgran.inference.sampler import SamplerSettings
 from bayesgran.inference.evolution import (EvolutionSpec, LawSpec, build_series_model,
                                            calibrate_series, series_loads)
 from bayesgran.inference.recovery import replicate_series, simulate_curves

@@ -102,11 +102,13 @@ def test_triaxial_validate_loads_jax_and_the_constitutive_model(tmp_path):
 
 
 def test_load_scene_builds_nothing(tmp_path):
-    """Reading a scene imports neither PyMC nor PyTensor (nothing is compiled)."""
+    """Reading every shipped scene imports neither PyMC, PyTensor, ArviZ, matplotlib
+    nor JAX (nothing is compiled or plotted; issue 15)."""
+    unwanted = ("pymc", "pytensor", "arviz", "matplotlib", *JAX, *DASK)
     code = ("import sys\nfrom bayesgran.scene import load_scene\n"
-            f"load_scene({str(MODELS / 'demo.toml')!r})\n"
-            "print([m for m in ('pymc', 'pytensor') + "
-            f"{HEAVY!r} if m in sys.modules])")
+            f"for path in {sorted(str(p) for p in MODELS.glob('*.toml'))!r}:\n"
+            "    load_scene(path)\n"
+            f"print([m for m in {unwanted!r} if m in sys.modules])")
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
                           text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]

@@ -14,7 +14,7 @@ from bayesgran.evolution.matrix import (ROW_SUM_TOL, BreakageMatrix, breakage_ma
                                         coarse_class_bias, mean_matrix, predict,
                                         read_breakage_matrices, read_mixtures)
 from bayesgran.evolution.matrix_plots import plot_breakage_matrix, plot_mixture_predictions
-from bayesgran.inference.calibrate import SamplerSettings
+from bayesgran.inference.sampler import SamplerSettings
 from bayesgran.inference.matrix import (build_breakage_matrix_model, calibrate_breakage_matrix,
                                         draw_replicate_matrices, mixture_arrays,
                                         mixture_coarse_bias, replicate_arrays,

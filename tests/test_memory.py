@@ -13,7 +13,8 @@ import pytest
 from bayesgran.cli import main
 from bayesgran.errors import SceneError
 from bayesgran.inference import memory
-from bayesgran.inference.calibrate import PREDICTIVE_DRAWS, SamplerSettings
+from bayesgran.inference.calibrate import PREDICTIVE_DRAWS
+from bayesgran.inference.sampler import SamplerSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 CALIBRATE = importlib.import_module("bayesgran.inference.calibrate")

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from bayesgran.inference.calibrate import (CalibrationSpec, SamplerSettings, calibrate,
-                                           informative_log_likelihood)
+from bayesgran.inference.calibrate import calibrate, informative_log_likelihood
+from bayesgran.inference.psd_spec import CalibrationSpec
+from bayesgran.inference.sampler import SamplerSettings
 from bayesgran.inference.psd_checks import (index_agreement, predictive_coverage,
                                             psd_verdict, verdict_lines)
 from bayesgran.inference.sieve import class_probabilities, sieve_arrays, simulate_passing

@@ -6,7 +6,8 @@ The full recovery study is benchmarks/recovery_study.py; this subset keeps CI sh
 import numpy as np
 import pytest
 
-from bayesgran.inference.calibrate import CalibrationSpec, SamplerSettings
+from bayesgran.inference.psd_spec import CalibrationSpec
+from bayesgran.inference.sampler import SamplerSettings
 from bayesgran.inference.compare import compare_models
 from bayesgran.inference.recovery import recovery_study, simulate_curves
 

@@ -10,7 +10,7 @@ import pytest
 from scipy import special, stats
 
 from bayesgran._arviz import az
-from bayesgran.inference.calibrate import SamplerSettings, smc_sample_stats
+from bayesgran.inference.sampler import SamplerSettings, smc_sample_stats
 from bayesgran.inference.store import read_netcdf, write_netcdf
 
 Y = np.array([2.1, 3.3, 2.8, 3.9, 2.5])  # observations, sd 1 known

@@ -10,7 +10,9 @@ from pathlib import Path
 import pytest
 
 from bayesgran.errors import SceneError
-from bayesgran.inference.calibrate import CalibrationSpec, SamplerSettings, build_model
+from bayesgran.inference.calibrate import build_model
+from bayesgran.inference.psd_spec import CalibrationSpec
+from bayesgran.inference.sampler import SamplerSettings
 from bayesgran.io import read_sieve_csv
 from bayesgran.scene import Scene, load_scene
 

@@ -6,7 +6,8 @@ import pytest
 from scipy import stats
 
 from bayesgran.errors import DataError, SceneError
-from bayesgran.inference.calibrate import CalibrationSpec, build_model
+from bayesgran.inference.calibrate import build_model
+from bayesgran.inference.psd_spec import CalibrationSpec
 from bayesgran.inference.sieve import (class_probabilities, floor_class_probs, grid_floor,
                                        log_class_probs, sieve_arrays, simulate_passing)
 from bayesgran.io import sieve_curve

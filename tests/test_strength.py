@@ -13,7 +13,7 @@ from scipy import stats
 
 from bayesgran._math import pytensor_namespace
 from bayesgran.errors import DataError, SceneError
-from bayesgran.inference.calibrate import SamplerSettings
+from bayesgran.inference.sampler import SamplerSettings
 from bayesgran.inference.strength import (StrengthSpec, build_strength_model, calibrate_weibull,
                                           default_priors, simulate_crushing)
 from bayesgran.io_crushing import crushing_tests, read_crushing_csv

@@ -226,7 +226,7 @@ def test_ar1_recovery_runs_end_to_end_on_a_tiny_design():
     one replicate of a 13-point drained test with G0, H0, the two noise sds and the two
     correlation lengths free (OU residuals), simulated from a prior draw and calibrated
     (~3 CPU minutes, most of it the Laplace start)."""
-    from bayesgran.inference.calibrate import SamplerSettings
+    from bayesgran.inference.sampler import SamplerSettings
 
     adapter = _ar1_adapter()
     rng = np.random.default_rng(7)

@@ -185,7 +185,7 @@ def test_laplace_covariance_stays_positive_definite():
 
 def _short_run(nuts_sampler, draws, chains, seed):
     """A short NUTS run on one drained test with G0 and H0 free."""
-    from bayesgran.inference.calibrate import SamplerSettings
+    from bayesgran.inference.sampler import SamplerSettings
 
     prog = _small_programme(names=("D1200",), iso=False)
     model = tx.build_triaxial_model(prog, _spec(free=("G0", "H0")))

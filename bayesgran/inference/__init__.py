@@ -1,7 +1,6 @@
-"""Inference layer: priors, likelihood blocks, PyMC model assembly, results on disk."""
+"""Inference layer: priors, likelihood blocks, PyMC model assembly, results on disk.
 
-from .calibrate import CalibrationSpec, SamplerSettings, build_model, calibrate
-from .store import read_netcdf, write_netcdf
-
-__all__ = ["CalibrationSpec", "SamplerSettings", "build_model", "calibrate",
-           "read_netcdf", "write_netcdf"]
+Import the submodules themselves (:mod:`.calibrate`, :mod:`.psd_spec`, :mod:`.sampler`,
+:mod:`.store`, ...): this package loads none of them, so reading a scene (which needs
+only the specs) does not load PyMC and ArviZ.
+"""

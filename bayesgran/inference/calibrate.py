@@ -27,214 +27,27 @@ Every variable carries ``units`` and ``long_name`` attributes.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, asdict
-from typing import Mapping, Sequence
+from dataclasses import asdict
 
 import numpy as np
 import xarray as xr
 
-from .._arviz import az  # imported before pymc: silences its notice
+from .._arviz import az  # noqa: F401  (imported before pymc: silences its notice)
 from .._math import pytensor_namespace
 from ..errors import SceneError
-from ..interrupt import stop_sampling
 from ..psd.grading import PERCENTILES, grading_indices
-from ..psd.models import get_model
 from .priors import default_priors, make_prior
+from .psd_spec import NOISE_PARAMETERS, CalibrationSpec
 from .psd_checks import psd_verdict
+from .sampler import SamplerSettings
 from .sieve import (LIKELIHOODS, SieveArrays, class_probabilities, floor_class_probs,
                     grid_floor, log_class_probs, sieve_arrays, simulate_passing, top_size)
 
-__all__ = ["CalibrationSpec", "NOISE_PARAMETERS", "NUTS_SAMPLERS", "PREDICTIVE_DRAWS",
-           "SAMPLING_METHODS", "SamplerSettings", "build_model", "calibrate", "independent_params",
-           "informative_log_likelihood", "size_grid", "smc_sample_stats", "thinned_draws"]
+__all__ = ["PREDICTIVE_DRAWS", "build_model", "calibrate", "independent_params",
+           "informative_log_likelihood", "size_grid", "thinned_draws"]
 
 PREDICTIVE_DRAWS = 200
 """Draws (over all chains) kept for the predictive groups (module docstring)."""
-
-NOISE_PARAMETERS = {"dirichlet_multinomial": "concentration", "normal": "sigma_passing"}
-"""The noise parameter of each sieve likelihood (Dirichlet-multinomial precision, sd of
-the passing fraction)."""
-
-
-@dataclass(frozen=True)
-class CalibrationSpec:
-    """What to calibrate: the PSD model, the likelihood and the priors.
-
-    Parameters
-    ----------
-    model : str
-        PSD model name (``bayesgran.psd.MODELS``).
-    likelihood : str
-        ``"dirichlet_multinomial"`` (default) or ``"normal"``.
-    priors : mapping
-        Prior specs overriding the defaults of ``bayesgran.inference.priors``.
-    shared : sequence of str
-        Parameters common to all curves; the noise parameter (``concentration`` or
-        ``sigma_passing``) is shared by default.
-    dmax_mm : float, optional
-        Largest particle size (mm); default: each curve's smallest 100 %-passing sieve.
-    resolution : float
-        Mass unit of the Dirichlet-multinomial, fraction of the sample (0.001 = 0.1 %).
-    class_floor : float, optional
-        Smallest expected mass fraction of a sieve class in the Dirichlet-multinomial
-        (``bayesgran.inference.sieve``, "The class floor"); default: ``resolution``
-        (one mass unit); 0 for the plain Dirichlet-multinomial.
-    fredlund_dm_mm : float
-        Minimum particle size of the Fredlund model (mm).
-    d_interp : str
-        How the report reads the sieve data's grading indices between sieves: ``"log"``
-        (passing linear in log size, default) or ``"linear"`` (in size); both are shown
-        and the agreement check allows for either (:mod:`.psd_checks`).
-    """
-
-    model: str = "tong"
-    likelihood: str = "dirichlet_multinomial"
-    priors: Mapping[str, dict] = field(default_factory=dict)
-    shared: Sequence[str] = ("concentration", "sigma_passing")
-    dmax_mm: float | None = None
-    resolution: float = 1e-3
-    class_floor: float | None = None
-    fredlund_dm_mm: float = 0.001
-    d_interp: str = "log"
-
-    @property
-    def floor(self) -> float:
-        """The class floor in use (``class_floor``, else ``resolution``)."""
-        return self.resolution if self.class_floor is None else float(self.class_floor)
-
-    def psd_model(self):
-        """The PSD model object."""
-        return get_model(self.model, **({"dm": self.fredlund_dm_mm}
-                                        if self.model == "fredlund" else {}))
-
-
-SAMPLING_METHODS = ("nuts", "smc")
-"""``SamplerSettings.method``: NUTS (default) or sequential Monte Carlo (``pm.sample_smc``:
-gradient-free, copes with multimodal posteriors, estimates the log marginal likelihood)."""
-NUTS_SAMPLERS = ("pymc", "numpyro", "blackjax")
-"""``SamplerSettings.nuts_sampler``: PyMC's NUTS (default) or a JAX NUTS (the PyTensor
-graph translated to JAX; needs ``pip install -e ".[constitutive]"``)."""
-
-
-@dataclass(frozen=True)
-class SamplerSettings:
-    """Sampler settings of a calibration; ``random_seed`` makes a run reproducible.
-
-    Parameters
-    ----------
-    draws : int
-        Posterior draws per chain (NUTS) or particles per chain (SMC).
-    tune : int
-        NUTS tuning steps per chain (not used by SMC, whose stages tune themselves).
-    chains, cores : int
-        Independent chains, and processes running them.
-    target_accept : float
-        NUTS target acceptance rate (not used by SMC).
-    random_seed : int
-    progressbar : bool
-    method : str
-        ``"nuts"`` or ``"smc"`` (:data:`SAMPLING_METHODS`).
-    nuts_sampler : str
-        NUTS implementation, ``"pymc"``, ``"numpyro"`` or ``"blackjax"``
-        (:data:`NUTS_SAMPLERS`); JAX is imported only for the latter two.
-    """
-
-    draws: int = 1000
-    tune: int = 1000
-    chains: int = 4
-    cores: int = 2
-    target_accept: float = 0.9
-    random_seed: int = 2020
-    progressbar: bool = True
-    method: str = "nuts"
-    nuts_sampler: str = "pymc"
-
-    def sample(self, model):
-        """Sample ``model`` with these settings, pointwise log-likelihood stored.
-
-        NUTS runs ``pm.sample`` (with ``nuts_sampler``); SMC runs ``pm.sample_smc`` and
-        stores each chain's log marginal likelihood (see :func:`smc_sample_stats`).
-        Once JAX is loaded in this process the chain processes are started with
-        ``forkserver``: forking a process that runs JAX's threads can deadlock.
-        """
-        if self.method not in SAMPLING_METHODS:
-            raise ValueError(f"method must be one of {SAMPLING_METHODS}, got {self.method!r}")
-        if self.nuts_sampler not in NUTS_SAMPLERS:
-            raise ValueError(f"nuts_sampler must be one of {NUTS_SAMPLERS}, "
-                             f"got {self.nuts_sampler!r}")
-        if self.method == "smc":
-            return self._smc(model)
-        return self._nuts(model)
-
-    def _nuts(self, model):
-        import sys
-
-        import pymc as pm
-
-        common = {"draws": self.draws, "tune": self.tune, "chains": self.chains,
-                  "target_accept": self.target_accept, "random_seed": self.random_seed,
-                  "progressbar": self.progressbar, "idata_kwargs": {"log_likelihood": True}}
-        with model:
-            if self.nuts_sampler == "pymc":
-                idata = pm.sample(cores=self.cores, callback=stop_sampling, **common,
-                                  mp_ctx="forkserver" if "jax" in sys.modules else None)
-            else:  # one CPU device: chains one after the other (numpyro) or vmapped
-                method = "sequential" if self.nuts_sampler == "numpyro" else "vectorized"
-                idata = pm.sample(nuts_sampler=self.nuts_sampler,
-                                  nuts_sampler_kwargs={"chain_method": method}, **common)
-        idata.sample_stats.attrs["sampler"] = f"nuts ({self.nuts_sampler})"
-        return idata
-
-    def _smc(self, model):
-        import sys
-
-        import pymc as pm
-
-        with model:
-            idata = pm.sample_smc(draws=self.draws, chains=self.chains, cores=self.cores,
-                                  random_seed=self.random_seed, progressbar=self.progressbar,
-                                  idata_kwargs={"log_likelihood": True},
-                                  mp_ctx="forkserver" if "jax" in sys.modules else None)
-        stats = smc_sample_stats(idata.sample_stats, idata.posterior.sizes["chain"])
-        lml = stats["log_marginal_likelihood"].values
-        idata.posterior.attrs.update(
-            log_marginal_likelihood_mean=float(lml.mean()),
-            log_marginal_likelihood_sd=float(lml.std(ddof=1)) if lml.size > 1 else np.nan)
-        return az.InferenceData(**{g: idata[g] for g in idata.groups() if g != "sample_stats"},
-                                sample_stats=stats)
-
-
-def _per_chain(values, chains: int) -> list[np.ndarray]:
-    """One float array per chain of an SMC stage-wise stat. PyMC stores it (chain, stage)
-    when every chain took the same number of stages, else as one (1, chain) row of lists."""
-    rows = values if values.shape[0] == chains else values[0]
-    return [np.asarray(row, dtype=float).ravel() for row in rows]
-
-
-def smc_sample_stats(stats: xr.Dataset, chains: int) -> xr.Dataset:
-    """The ``sample_stats`` of ``pm.sample_smc`` as plain arrays on dim ``chain``.
-
-    PyMC keeps SMC's stats per tempering stage in object arrays (which NetCDF cannot
-    store); kept here: ``log_marginal_likelihood`` of each chain (the value at its last
-    stage, beta = 1; natural log, the density's units cancel in Bayes factors), the
-    number of stages ``smc_stages`` and the acceptance rate of the last stage.
-    """
-    lml = _per_chain(stats["log_marginal_likelihood"].values, chains)
-    out = xr.Dataset(
-        {"log_marginal_likelihood": ("chain", [row[-1] for row in lml],
-                                     _attrs("log marginal likelihood (SMC)", "1")),
-         "smc_stages": ("chain", [row.size for row in lml],
-                        _attrs("tempering stages", "count"))},
-        coords={"chain": np.arange(chains)})
-    for name in ("accept_rate", "mean_accept_rate"):
-        if name in stats:
-            out["final_accept_rate"] = ("chain", [r[-1] for r in _per_chain(
-                stats[name].values, chains)], _attrs("acceptance rate, last stage", "1"))
-    out.attrs.update({k: v for k, v in stats.attrs.items() if not k.startswith("_")})
-    out.attrs.update(sampler="smc", draws=int(stats.attrs["_n_draws"]),
-                     sampling_time=float(stats.attrs["_t_sampling"]))
-    return out
-
 
 def size_grid(arr: SieveArrays, n: int = 100) -> np.ndarray:
     """Log-spaced sizes (mm) from half the finest sieve to the largest dmax (twice the

@@ -33,7 +33,9 @@ import xarray as xr
 
 from .._arviz import az
 from ..interrupt import interrupted
-from .calibrate import CalibrationSpec, SamplerSettings, calibrate
+from .calibrate import calibrate
+from .psd_spec import CalibrationSpec
+from .sampler import SamplerSettings
 
 __all__ = ["compare_models", "compared_spec", "comparison_dataset", "with_evidence"]
 

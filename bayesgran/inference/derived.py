@@ -24,8 +24,6 @@ posterior, and the probability of instability per sample with its Monte Carlo er
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import xarray as xr
 
@@ -33,28 +31,9 @@ from .._arviz import az
 from ..errors import DataError, SceneError
 from ..psd import indices as ix
 from ..psd.stability import VERDICTS, kenney_lau
+from .psd_spec import IndexSpec
 
 __all__ = ["IndexSpec", "add_indices", "add_stability", "check_index_spec"]
-
-
-@dataclass(frozen=True)
-class IndexSpec:
-    """Where the initial PSD comes from, the ultimate fractal dimension, the grid size."""
-
-    initial_sample: str | None = None
-    initial_range_mm: tuple[float, float] | None = None
-    initial_range_column: str | None = None
-    du: float = 2.6
-    n_grid: int = 400
-
-    def __post_init__(self):
-        given = [x is not None for x in (self.initial_sample, self.initial_range_mm,
-                                          self.initial_range_column)]
-        if sum(given) != 1:
-            raise SceneError("give exactly one of initial_sample, initial_range_mm, "
-                             "initial_range_column", key="indices")
-        if not 2.0 < self.du < 3.0:
-            raise SceneError(f"Du must be in (2, 3), got {self.du}", key="indices.du")
 
 
 def _range(text_or_pair, where):

@@ -27,8 +27,7 @@ load grid (dim ``law_load``) as ``lambda_p_law_curve``, ``kappa_p_law_curve``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
-from typing import Mapping, Sequence
+from dataclasses import replace
 
 import numpy as np
 import xarray as xr
@@ -36,8 +35,11 @@ import xarray as xr
 from .._math import pytensor_namespace
 from ..errors import DataError, SceneError
 from ..evolution.laws import get_law, lambda_initial_uniform
-from .calibrate import CalibrationSpec, SamplerSettings, build_model, calibrate
+from .calibrate import build_model, calibrate
+from .psd_spec import CalibrationSpec
+from .sampler import SamplerSettings
 from .priors import make_prior
+from .psd_spec import EvolutionSpec, LawSpec, default_law_priors
 from .sieve import class_probabilities, grid_floor, sieve_arrays, simulate_passing
 
 __all__ = ["LawSpec", "EvolutionSpec", "series_loads", "build_series_model",
@@ -47,76 +49,6 @@ _TARGETS = ("lambda_p", "kappa_p")
 _LAW_UNITS = {"a": "1", "b": "1", "c": "1", "r": "1/{}", "lambda_initial": "1",
               "ultimate_ratio": "1", "lambda_ultimate": "1", "alpha_lambda": "1",
               "w_vr": "{}"}  # units of the law parameters ({} = the load's units)
-
-
-@dataclass(frozen=True)
-class LawSpec:
-    """One PSD parameter's law.
-
-    Parameters
-    ----------
-    law : str
-        Law name (:data:`bayesgran.evolution.laws.LAWS`).
-    priors : mapping
-        Prior specs overriding the defaults of :func:`default_law_priors`.
-    fixed : mapping
-        Law parameters held fixed (e.g. ``w_ref`` in kPa, ``pr`` = 1 kPa, or a
-        ``lambda_initial`` computed from RD with T6.5).
-    per_group : bool
-        One value of every free law parameter per group (needs ``EvolutionSpec.group``).
-    lambda_initial_from_rd : bool
-        Fix ``lambda_initial`` of each curve from its uniform initial grading with T6.5,
-        RD read from the curve's ``rd`` metadata column (dmax/dmin of the initial grading).
-    """
-
-    law: str
-    priors: Mapping[str, dict] = field(default_factory=dict)
-    fixed: Mapping[str, float] = field(default_factory=dict)
-    per_group: bool = False
-    lambda_initial_from_rd: bool = False
-
-
-@dataclass(frozen=True)
-class EvolutionSpec:
-    """Which load drives the series and which law each PSD parameter follows.
-
-    ``covariate`` is the metadata column with each curve's load; ``scale`` converts
-    it to the law's units, whose name is ``units`` (e.g. "MPa"). A parameter whose
-    law is None is calibrated per curve with its ordinary prior.
-    """
-
-    covariate: str
-    laws: Mapping[str, LawSpec]
-    scale: float = 1.0
-    units: str = ""
-    group: str | None = None
-    predict_at: Sequence[float] | None = None
-
-
-def default_law_priors(law: str, loads: np.ndarray) -> dict[str, dict]:
-    """Weakly informative defaults; scales of loads taken from the data (``loads`` > 0 part).
-
-    ``ultimate_ratio`` = lambda_ultimate / lambda_initial, in (0, 1).
-    """
-    positive = loads[loads > 0]
-    s_ref = float(np.median(positive)) if positive.size else 1.0
-    ln = lambda mu, sigma: {"dist": "LogNormal", "mu": float(mu), "sigma": float(sigma)}
-    table = {
-        "exponential": {"a": ln(math.log(0.5), 1.5), "b": ln(0.0, 1.5),
-                        "r": ln(math.log(1.0 / s_ref), 1.5)},
-        "linear_br": {"lambda_initial": ln(math.log(5.0), 1.0),
-                      "alpha_lambda": ln(math.log(5.0), 1.5)},
-        "power_br": {"a": ln(math.log(4.0), 1.0), "b": ln(math.log(0.1), 1.0),
-                     "c": {"dist": "Normal", "mu": -3.6, "sigma": 2.0}},
-        "hyperbolic_work": {"lambda_initial": ln(math.log(5.0), 1.0),
-                            "ultimate_ratio": {"dist": "Beta", "alpha": 1.5, "beta": 3.0},
-                            "w_vr": ln(math.log(s_ref), 1.5)},
-        "power_work": {"a": ln(0.0, 1.0), "b": ln(math.log(0.3), 1.0)},
-        "b_lambda_work": {"lambda_initial": ln(math.log(5.0), 1.0),
-                          "ultimate_ratio": {"dist": "Beta", "alpha": 1.5, "beta": 3.0},
-                          "b": ln(math.log(s_ref), 1.5)},
-    }
-    return table[law]
 
 
 _FIXED_DEFAULTS = {"power_work": {"w_ref": 1.0}, "b_lambda_work": {"pr": 1.0}}

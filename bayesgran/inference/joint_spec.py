@@ -9,7 +9,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from ..psd.indices import lambda_from_d632, ultimate_d632
-from .calibrate import CalibrationSpec
+from .psd_spec import CalibrationSpec
 
 __all__ = ["PSD_PRIORS", "PsdAfterTests"]
 

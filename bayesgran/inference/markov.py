@@ -30,12 +30,10 @@ from dataclasses import dataclass, field
 from typing import Mapping
 
 import numpy as np
-import xarray as xr
 
-from .._arviz import az  # noqa: F401  (imported before pymc: silences its notice)
 from ..errors import DataError, SceneError
 from ..evolution.assembly import psd_after_compression
-from .calibrate import SamplerSettings
+from .sampler import SamplerSettings
 from .priors import make_prior
 
 __all__ = ["MarkovSpec", "class_data", "build_markov_model", "calibrate_markov",
@@ -133,7 +131,9 @@ def _sequential(units):
 
 def build_markov_model(curves, spec: MarkovSpec, source=None):
     """The PyMC model (coords ``sample``, ``size_class``) and its data."""
+    from .._arviz import az  # noqa: F401  (imported before pymc: silences its notice)
     import pymc as pm
+
     from .._math import pytensor_namespace
 
     xp = pytensor_namespace()
@@ -174,6 +174,7 @@ def calibrate_markov(curves, spec: MarkovSpec, sampler: SamplerSettings = Sample
     posterior-predictive passing curves at every measured stress (``passing``, dims
     sample, size_class_all) drawn from the Dirichlet-multinomial.
     """
+    import xarray as xr
 
     from .sieve import simulate_passing
 

@@ -60,7 +60,7 @@ import xarray as xr
 from ..errors import DataError, SceneError
 from ..evolution.matrix import (PERCENT_SUM_TOL, BreakageMatrix, MixtureTable, _entry,
                                 breakage_matrix, coarse_class_bias, mean_matrix, predict)
-from .calibrate import SamplerSettings
+from .sampler import SamplerSettings
 from .priors import make_prior
 
 __all__ = ["DEFAULT_PRIORS", "ReplicateArrays", "replicate_arrays", "mixture_arrays",

@@ -17,7 +17,9 @@ import xarray as xr
 
 from ..io import sieve_curve
 from ..psd.models import get_model
-from .calibrate import CalibrationSpec, SamplerSettings, calibrate
+from .calibrate import calibrate
+from .psd_spec import CalibrationSpec
+from .sampler import SamplerSettings
 from .sieve import class_probabilities, simulate_passing
 
 __all__ = ["simulate_curves", "replicate_series", "coverage", "recovery_study"]

@@ -54,7 +54,7 @@ from .._math import pytensor_namespace
 from ..errors import DataError, SceneError
 from ..io_crushing import CrushingTests, crushing_tests
 from ..strength import weibull
-from .calibrate import SamplerSettings
+from .sampler import SamplerSettings
 from .priors import make_prior
 
 __all__ = ["StrengthSpec", "build_strength_model", "calibrate_weibull", "default_priors",

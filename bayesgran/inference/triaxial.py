@@ -912,7 +912,7 @@ def _slice(raveled, name: str) -> slice:
 
 def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
                     start_values: Mapping[str, float] | None = None):
-    """Sample ``model`` with :class:`~bayesgran.inference.calibrate.SamplerSettings`.
+    """Sample ``model`` with :class:`~bayesgran.inference.sampler.SamplerSettings`.
 
     Both samplers start from :func:`laplace_start` with a dense mass matrix: the
     parameters of this model are strongly correlated (e.g. N and lam, H0 and G0), and

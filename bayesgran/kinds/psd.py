@@ -33,7 +33,7 @@ class PsdKind(SceneKind):
         parameters of the model and likelihood, each with a prior. A PSD parameter
         that follows an evolution law has no prior of its own (its law parameters take
         theirs in ``[evolution.<parameter>.priors]``)."""
-        from ..inference.calibrate import NOISE_PARAMETERS
+        from ..inference.psd_spec import NOISE_PARAMETERS
         from ..inference.priors import default_priors
         from ..psd.models import MODELS
         from ..scene_checks import check_prior_names

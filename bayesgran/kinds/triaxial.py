@@ -190,7 +190,7 @@ def triaxial_spec(scene):
 def _parse_triaxial(section: dict, raw: dict, path: Path) -> dict:
     """The [triaxial] section, checked without importing JAX (the spec is built later)."""
     from ..constitutive.model import PARAM_NAMES
-    from ..inference.calibrate import NUTS_SAMPLERS
+    from ..inference.sampler import NUTS_SAMPLERS
     from ..scene_checks import did_you_mean, jax_sampler_installed, positive, resolve, str_list
 
     free = str_list(section.get("free", []), path, "triaxial.free", set(PARAM_NAMES))

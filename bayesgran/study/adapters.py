@@ -23,7 +23,7 @@ An adapter is built from a validated scene and its data by the
     evaluated at the truth.
 ``calibrate(data, sampler) -> arviz.InferenceData``
     The scene's calibration of ``data`` with ``sampler``
-    (:class:`~bayesgran.inference.calibrate.SamplerSettings`; the study sets its
+    (:class:`~bayesgran.inference.sampler.SamplerSettings`; the study sets its
     ``random_seed`` and ``cores=1``). ``sample_stats.diverging`` is read; a kind with
     a simulator that can fail on a draw records the count in
     ``posterior.attrs["simulation_failures_total"]``. Raise ``SimulationError`` (or let
@@ -47,7 +47,8 @@ import numpy as np
 import xarray as xr
 
 from ..errors import SceneError
-from ..inference.calibrate import CalibrationSpec, calibrate
+from ..inference.calibrate import calibrate
+from ..inference.psd_spec import CalibrationSpec
 from ..inference.priors import default_priors, draw_prior
 from ..inference.sieve import SieveArrays, class_probabilities, sieve_arrays, simulate_passing
 from ..io import sieve_curve
