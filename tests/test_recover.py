@@ -180,7 +180,7 @@ def test_psd_adapter_refuses_what_it_cannot_simulate(tmp_path, body, key):
 
 
 def test_no_adapter_for_other_scene_kinds():
-    scene = load_scene(ROOT / "models" / "weibull_silica_sand.toml")
+    scene = load_scene(ROOT / "models" / "joint_rockfill.toml")
     with pytest.raises(SceneError, match="scene.kind"):
         make_adapter(scene, load_data(scene))
 

@@ -258,7 +258,8 @@ def calibrate_weibull(tests: CrushingTests, spec: StrengthSpec = StrengthSpec(),
 def simulate_crushing(n: int, sizes, m: float, sigma0: float, d0: float,
                       censor_stress=None, random_seed=None, *, censor_force_N=None,
                       coordination=None, xi: float = 1.0, k_c: float = 0.25,
-                      metadata: dict | None = None) -> CrushingTests:
+                      metadata: dict | None = None,
+                      allow_few_broken: bool = False) -> CrushingTests:
     """Synthetic crushing tests from known Weibull parameters.
 
     Each particle's strength is drawn from the Weibull law of
@@ -286,6 +287,9 @@ def simulate_crushing(n: int, sizes, m: float, sigma0: float, d0: float,
         Coordination parameters (used only with `coordination`).
     metadata : dict, optional
         Stored in the result; the true parameters are added (``m_true``, ...).
+    allow_few_broken : bool
+        Return the tests even when fewer than 3 particles break (recovery studies:
+        the likelihood is defined for them, a reader refuses them).
 
     Returns
     -------
@@ -295,7 +299,8 @@ def simulate_crushing(n: int, sizes, m: float, sigma0: float, d0: float,
     Raises
     ------
     DataError
-        If fewer than 3 particles break (the limit is too low).
+        If fewer than 3 particles break (the limit is too low) and not
+        `allow_few_broken`.
     """
     if censor_stress is not None and censor_force_N is not None:
         raise ValueError("give censor_stress or censor_force_N, not both")
@@ -316,9 +321,11 @@ def simulate_crushing(n: int, sizes, m: float, sigma0: float, d0: float,
     truth = {"m_true": float(m), "sigma0_true_MPa": float(sigma0), "d0_true_mm": float(d0)}
     if contacts is not None:
         truth.update({"xi_true": float(xi), "k_c_true": float(k_c)})
+    metadata = {**(metadata or {}), **truth}
+    if allow_few_broken:
+        return CrushingTests(size, stress * size**2, broken, contacts, metadata=metadata)
     try:
-        return crushing_tests(size, stress * size**2, broken, contacts,
-                              metadata={**(metadata or {}), **truth})
+        return crushing_tests(size, stress * size**2, broken, contacts, metadata=metadata)
     except DataError as exc:
         raise DataError(f"simulated data unusable: {exc.rule}; raise the machine limit or n",
                         column=exc.column) from None

@@ -50,6 +50,7 @@ class MarkovKind(SceneKind):
                           k_c=float(section.get("k_c", 0.0015)), infer_k_c=infer_k_c,
                           stress_column=section.get("stress_column", "stress_kPa"),
                           priors=raw.get("priors", {}))
+
     def load_data(self, scene):
         return read_curves(scene, scene.data_path, scene.samples)
 
@@ -67,3 +68,7 @@ class MarkovKind(SceneKind):
         figures = markov_figures(idata, out_dir)
         return build_kind_report(idata, out_dir, title,
                                  [p for p in PARAMETERS if p in idata.posterior], figures)
+
+    def recovery_adapter(self, scene, data):
+        from ..study.markov import MarkovAdapter
+        return MarkovAdapter.from_scene(scene, data)

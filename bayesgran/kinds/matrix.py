@@ -23,6 +23,7 @@ class BreakageMatrixKind(SceneKind):
             raise SceneError(f"must be 'shared' or 'per_row', got {conc!r}", path,
                              "matrix.concentration")
         return {"concentration": conc}
+
     def load_data(self, scene):
         """(the replicate matrices ``[data] replicates``, the mixtures or None)."""
         from ..evolution.matrix import read_breakage_matrices, read_mixtures
@@ -53,3 +54,7 @@ class BreakageMatrixKind(SceneKind):
         params = [p for p in ("concentration",) if p in idata.posterior] + sorted(
             v for v in idata.posterior if v.startswith("theta_row"))
         return build_kind_report(idata, out_dir, title, params, figures)
+
+    def recovery_adapter(self, scene, data):
+        from ..study.matrix import BreakageMatrixAdapter
+        return BreakageMatrixAdapter.from_scene(scene, data)

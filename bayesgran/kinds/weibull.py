@@ -34,6 +34,7 @@ class WeibullKind(SceneKind):
                             priors=raw.get("priors", {}), infer=infer,
                             k_c=float(section.get("k_c", 0.25)),
                             xi=float(positive(section.get("xi", 1.0), path, "strength.xi")))
+
     def load_data(self, scene):
         from ..io_crushing import read_crushing_csv
         return read_crushing_csv(scene.data_path, **data_format(scene, "crushing"))
@@ -52,3 +53,7 @@ class WeibullKind(SceneKind):
         figures = weibull_figures(idata, out_dir)
         return build_kind_report(idata, out_dir, title,
                                  [p for p in PARAMETERS if p in idata.posterior], figures)
+
+    def recovery_adapter(self, scene, data):
+        from ..study.strength import WeibullAdapter
+        return WeibullAdapter.from_scene(scene, data)
