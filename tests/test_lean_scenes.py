@@ -14,6 +14,7 @@ scheduler. So the run is also made with Dask unimportable, and must still succee
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -109,6 +110,25 @@ def test_load_scene_builds_nothing(tmp_path):
             f"for path in {sorted(str(p) for p in MODELS.glob('*.toml'))!r}:\n"
             "    load_scene(path)\n"
             f"print([m for m in {unwanted!r} if m in sys.modules])")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.strip() == "[]"
+
+
+def test_the_model_packages_do_not_plot(tmp_path):
+    """No module of the math packages plots, even inside a function (plotting is in
+    bayesgran.report), and all of them import without ArviZ (issue 15)."""
+    files = sorted(p for pkg in ("psd", "strength", "evolution")
+                   for p in (ROOT / "bayesgran" / pkg).glob("*.py"))
+    plotting = [p.name for p in files if re.search(r"^\s*(from|import) matplotlib",
+                                                   p.read_text(), re.M)]
+    assert len(files) > 8 and plotting == []
+    modules = [f"bayesgran.{p.parent.name}.{p.stem}" for p in files if p.stem != "__init__"]
+    code = ("import importlib, sys\n"
+            f"for name in {modules!r}:\n"
+            "    importlib.import_module(name)\n"
+            "print([m for m in ('matplotlib', 'arviz') if m in sys.modules])")
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
                           text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]

@@ -13,8 +13,9 @@ from matplotlib.figure import Figure
 from bayesgran.io import sieve_curve
 from bayesgran.psd.models import MODELS
 from bayesgran.psd.stability import (
-    STABLE, UNDETERMINED, UNSTABLE, VERDICTS, kenney_lau, plot_stability_map,
-    probability_unstable, stability_map, verdict_names)
+    STABLE, UNDETERMINED, UNSTABLE, VERDICTS, kenney_lau, probability_unstable, stability_map,
+    verdict_names)
+from bayesgran.report.stability_figures import plot_stability_map
 
 TONG = MODELS["tong"]
 GGSM = MODELS["ggsm"]

@@ -400,7 +400,7 @@ def _fake_idata(tests, d0):
 def test_plot_weibull_draws_points_lines_and_band(tmp_path):
     from matplotlib.figure import Figure
 
-    from bayesgran.strength.plots import plot_weibull
+    from bayesgran.report.strength_figures import plot_weibull
 
     tests = simulate_crushing(30, np.linspace(1.4, 1.7, 30), 4.2, 18.5, 1.5, censor_stress=22.0,
                               random_seed=4)

@@ -19,7 +19,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import FuncFormatter
 
-from ..psd.stability import plot_stability_map
+from .stability_figures import plot_stability_map
 from .derived import INDEX_TITLES, curve_loads, intervals, spans_decades, thinned
 from .evolution import (curve_groups, group_column, groups, has_evolution, law_targets,
                         prediction_loads, untested)

@@ -38,7 +38,7 @@ def _png(fig, out_dir: Path, name: str) -> str:
 def weibull_figures(idata, out_dir) -> list[tuple[str, str]]:
     """The Weibull plot: [(heading, img tag)]."""
     from ..io_crushing import crushing_tests
-    from ..strength.plots import plot_weibull
+    from .strength_figures import plot_weibull
 
     cd = idata.constant_data
     tests = crushing_tests(cd["size_mm"].values, cd["force_N"].values,
@@ -51,7 +51,7 @@ def weibull_figures(idata, out_dir) -> list[tuple[str, str]]:
 
 def matrix_figures(idata, out_dir) -> list[tuple[str, str]]:
     """The posterior breakage matrix and each mixture's prediction."""
-    from ..evolution.matrix_plots import plot_breakage_matrix, plot_mixture_predictions
+    from .matrix_figures import plot_breakage_matrix, plot_mixture_predictions
 
     out = []
     fig = Figure(figsize=(8, 6))

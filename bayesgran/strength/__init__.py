@@ -1,7 +1,7 @@
 """Single-particle strength: Weibull survival with size effect and coordination number.
 
-Pure array math (NumPy or PyTensor through ``xp``); no I/O and no PyMC. Plots are in
-:mod:`bayesgran.strength.plots` (imported on demand, so matplotlib is not loaded here).
+Pure array math (NumPy or PyTensor through ``xp``); no I/O, no PyMC and no plotting
+(the Weibull plot is :mod:`bayesgran.report.strength_figures`).
 """
 
 from .weibull import (LOG_T_MAX, YIELD_FACTOR, WeibullFit, characteristic_strength,

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .matrix import BreakageMatrix
+from ..evolution.matrix import BreakageMatrix
 
 __all__ = ["plot_breakage_matrix", "plot_mixture_predictions"]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .weibull import log_cumulative_hazard, weibull_plot_points, weibull_regression
+from ..strength.weibull import log_cumulative_hazard, weibull_plot_points, weibull_regression
 
 __all__ = ["plot_weibull"]
 
