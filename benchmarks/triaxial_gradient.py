@@ -51,7 +51,7 @@ def main():
         x = np.array([getattr(truth, n) for n in spec.free_in_order])
 
         def forward(v, prog=prog, spec=spec):
-            r = simulate_programme_adaptive(tx._full_theta(v, spec), prog.p0, prog.e_init,
+            r = simulate_programme_adaptive(tx.simulator._full_theta(v, spec), prog.p0, prog.e_init,
                                             prog.axial_strain, prog.drained, e1_eval=prog.e1,
                                             rtol=spec.rtol, atol=spec.atol,
                                             max_steps=spec.max_steps)

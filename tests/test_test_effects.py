@@ -78,10 +78,10 @@ def test_adaptive_quadrature_finds_a_narrow_peak_far_from_zero():
     from scipy.special import gammaln
 
     tau = np.array([0.2, 0.05, 1.0])
-    got = tx.log_integral_over_beta(lambda b: -0.5 * ((b - 0.7) / 1e-3) ** 2, tau)
+    got = tx.predictive.log_integral_over_beta(lambda b: -0.5 * ((b - 0.7) / 1e-3) ** 2, tau)
     np.testing.assert_allclose(got, np.log(np.sqrt(2 * np.pi) * 1e-3), atol=1e-9)
     k, rate = 30.0, 25.0            # int exp(k b - rate e^b) db = Gamma(k) / rate^k
-    got = tx.log_integral_over_beta(lambda b: k * b - rate * np.exp(b), np.array([0.3]))
+    got = tx.predictive.log_integral_over_beta(lambda b: k * b - rate * np.exp(b), np.array([0.3]))
     assert got[0] == pytest.approx(gammaln(k) - k * np.log(rate), abs=1e-6)
 
 

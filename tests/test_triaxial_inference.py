@@ -223,7 +223,7 @@ def test_numpyro_samples_from_the_laplace_start(monkeypatch):
             return seen[name]
         return wrapped
 
-    monkeypatch.setattr(tx, "laplace_start", spy("laplace", tx.laplace_start))
+    monkeypatch.setattr(tx.sampling, "laplace_start", spy("laplace", tx.laplace_start))
     monkeypatch.setattr(pmjax, "_get_batched_jittered_initial_points",
                         spy("numpyro", pmjax._get_batched_jittered_initial_points))
     idata = _short_run("numpyro", draws=40, chains=2, seed=5)
@@ -365,7 +365,7 @@ def test_n_sampled_through_the_lcl_void_ratio_keeps_the_prior(monkeypatch):
     assert p_ref == pytest.approx(np.exp(np.mean(np.log(p_all))), rel=0.05)   # 2 digits
     new = tx.build_triaxial_model(prog, spec)
     assert "e_lcl_ref" in new.named_vars and new["N"] in new.deterministics
-    monkeypatch.setattr(tx, "lcl_reference", lambda prog, spec: None)
+    monkeypatch.setattr(tx.model, "lcl_reference", lambda prog, spec: None)
     old = tx.build_triaxial_model(prog, spec)
     assert "e_lcl_ref" not in old.named_vars and new["N"] not in old.free_RVs
     prior_new = new.compile_logp(vars=new.free_RVs)

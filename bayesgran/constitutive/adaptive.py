@@ -38,7 +38,8 @@ discrete scheme on its (accepted) step sequence. For the 12 parameters, ``jacfwd
 one batched forward pass with 12 tangents.
 
 Counters in the result: ``n_rhs`` (right-hand-side evaluations, including the first
-one), ``n_accepted``, ``n_rejected``. This module imports JAX and enables float64.
+one), ``n_accepted``, ``n_rejected``. This module imports JAX, with float64 on
+(:mod:`bayesgran._jax`).
 """
 
 from __future__ import annotations
@@ -46,11 +47,7 @@ from __future__ import annotations
 import functools
 from typing import NamedTuple
 
-import jax
-
-jax.config.update("jax_enable_x64", True)
-
-import jax.numpy as jnp
+from .._jax import jax, jnp
 import numpy as np
 
 from .model import (

@@ -29,7 +29,7 @@ finite. Gradients of a failed path are not meaningful (they may be NaN): a likel
 should treat ``status == 1`` as a simulation failure (-inf), and the fix is more steps
 or a parameter set away from liquefaction (p -> 0).
 
-This module imports JAX and enables float64 (``jax_enable_x64``) on import.
+This module imports JAX, with float64 on (:mod:`bayesgran._jax`).
 """
 
 from __future__ import annotations
@@ -37,11 +37,7 @@ from __future__ import annotations
 import functools
 from typing import NamedTuple
 
-import jax
-
-jax.config.update("jax_enable_x64", True)
-
-import jax.numpy as jnp
+from .._jax import jax, jnp
 
 from .model import (
     Params,

@@ -42,11 +42,11 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping, Sequence
 
-import jax
 import numpy as np
 import pymc as pm
 import pytensor.tensor as pt
 
+from .._jax import jax
 from ..errors import DataError, SceneError
 from ..evolution.laws import lambda_after_breakage
 from ..psd.models import get_model
@@ -54,9 +54,10 @@ from .calibrate import build_model, informative_log_likelihood, size_grid
 from .joint_spec import PSD_PRIORS, PsdAfterTests
 from .priors import make_prior
 from .sieve import class_probabilities, sieve_arrays, simulate_passing
-from .triaxial import (TriaxialSpec, _thinned, add_triaxial_results, contraction, fisher_groups,
+from .triaxial import (TriaxialSpec, add_triaxial_results, contraction, fisher_groups,
                        make_simulator, posterior_mean, programme, sample_triaxial,
                        triaxial_block, triaxial_coords, triaxial_start)
+from .triaxial.predictive import _thinned
 
 __all__ = ["PSD_PRIORS", "PsdAfterTests", "build_joint_model", "calibrate_joint",
            "curve_tests", "joint_identification", "predict_psds"]

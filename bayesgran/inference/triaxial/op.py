@@ -1,0 +1,91 @@
+"""The PyTensor Op that runs the JAX simulator inside a PyMC model: :class:`ProgrammeOp`.
+
+Part of :mod:`bayesgran.inference.triaxial` (see its docstring for the model)."""
+
+from __future__ import annotations
+
+from ..._jax import jax
+import numpy as np
+import pytensor.tensor as pt
+from pytensor.graph.basic import Apply
+from pytensor.graph.op import Op
+
+from ..triaxial_spec import TriaxialSpec
+from .programme import Programme
+from .simulator import make_simulator
+
+
+_COUNTS = {"simulations": 0, "failures": 0}
+"""Simulations run and failed in this process (per-draw deltas go to sample_stats)."""
+
+
+def failure_counts() -> dict[str, int]:
+    """A copy of this process's simulation counters."""
+    return dict(_COUNTS)
+
+
+class ProgrammeOp(Op):
+    """PyTensor Op: free parameters -> (y, failed, J) of :func:`make_simulator`.
+
+    ``b_lambda``: y has the third channel B_lambda. Pickled (to the chain processes)
+    as its programme and spec, rebuilt on arrival.
+    """
+
+    __props__ = ("key", "b_lambda")
+
+    def __init__(self, prog: Programme, spec: TriaxialSpec, key: int, b_lambda: bool = False):
+        self.prog, self.spec, self.key, self.b_lambda = prog, spec, key, b_lambda
+        self.simulate = make_simulator(prog, spec, b_lambda)
+        self.jitted = jax.jit(self.simulate)
+        self.out_shape = (3 if b_lambda else 2,) + prog.mask.shape
+        self.n_free = len(spec.free_in_order)
+
+    def make_node(self, x):
+        x = pt.as_tensor_variable(x).astype("float64")
+        outs = [pt.tensor(dtype="float64", shape=self.out_shape), pt.dscalar(),
+                pt.tensor(dtype="float64", shape=self.out_shape + (self.n_free,))]
+        return Apply(self, [x], outs)
+
+    def perform(self, node, inputs, output_storage):
+        y, failed, jac = self.jitted(inputs[0])
+        failed = float(failed)
+        _COUNTS["simulations"] += 1
+        _COUNTS["failures"] += int(failed > 0)
+        output_storage[0][0] = np.asarray(y)
+        output_storage[1][0] = np.asarray(failed)
+        output_storage[2][0] = np.asarray(jac)
+
+    def grad(self, inputs, output_grads):
+        from pytensor.gradient import DisconnectedType
+
+        g = output_grads[0]
+        if isinstance(g.type, DisconnectedType):  # only `failed` is used downstream
+            return [pt.zeros_like(inputs[0])]
+        _, _, jac = self(inputs[0])
+        return [pt.tensordot(g, jac, axes=len(self.out_shape))]
+
+    def connection_pattern(self, node):
+        return [[True, False, False]]  # y depends on x; failed and J carry no gradient
+
+    def __reduce__(self):  # pickled to the chain processes: rebuild from the function
+        return (ProgrammeOp, (self.prog, self.spec, self.key, self.b_lambda))
+
+
+try:  # numpyro (through pm.sample) translates the graph to JAX
+    from pytensor.link.jax.dispatch import jax_funcify
+
+    @jax_funcify.register(ProgrammeOp)
+    def _programme_op_jax(op, **_):
+        def run(x):
+            y, failed, jac = op.simulate(x)
+            jax.debug.callback(_count_jax, failed)
+            return y, failed, jac
+
+        return run
+except ImportError:  # pragma: no cover - PyTensor without its JAX backend
+    pass
+
+
+def _count_jax(failed):
+    _COUNTS["simulations"] += 1
+    _COUNTS["failures"] += int(np.asarray(failed) > 0)

@@ -1,0 +1,112 @@
+"""The JAX simulator of a programme and its Jacobian: :func:`make_forward`, :func:`make_simulator`.
+
+Part of :mod:`bayesgran.inference.triaxial` (see its docstring for the model)."""
+
+from __future__ import annotations
+
+from ..._jax import jax, jnp
+import numpy as np
+
+from ...constitutive import model as cm
+from ...constitutive.adaptive import simulate_programme_adaptive
+from ..triaxial_spec import TriaxialSpec
+from .programme import Programme
+
+
+def _full_theta(x, spec: TriaxialSpec):
+    # scatter into one vector: building Params from Python constants for the fixed
+    # parameters makes jacfwd through the adaptive loop ~8x slower (measured)
+    base = jnp.asarray([spec.fixed.get(n, 0.0) for n in cm.PARAM_NAMES], dtype=jnp.float64)
+    idx = np.array([cm.PARAM_NAMES.index(n) for n in spec.free_in_order])
+    return cm.Params(*base.at[idx].set(x))
+
+
+def initial_void_ratios(prog: Programme, theta, xp=jnp):
+    """(e_init, possible) of every test at the parameters ``theta`` (a Params).
+
+    e_init as given, or :func:`~bayesgran.constitutive.model.initial_void_ratio` of
+    e_shear at p0 for the tests that gave e_shear; ``possible`` is False where that
+    state lies on or above the LCL (e_init is then replaced by e_shear, finite, and the
+    simulation is flagged as failed).
+    """
+    e_given = xp.asarray(prog.e_given)
+    if not prog.from_shear.any():
+        return e_given, np.ones(len(prog.names), bool)
+    from_shear = np.asarray(prog.from_shear)
+    e_inv = cm.initial_void_ratio(e_given, xp.asarray(prog.p0), theta.N, theta.lam, xp)
+    margin = cm.lcl_margin(e_given, xp.asarray(prog.p0), theta.N, theta.lam, xp)
+    possible = xp.logical_or(~from_shear, margin > 0.0)
+    return xp.where(xp.logical_and(from_shear, possible), e_inv, e_given), possible
+
+
+def _simulate(prog: Programme, spec: TriaxialSpec, theta, e1):
+    """The adaptive paths of the programme at ``theta`` (a Params), output at ``e1``
+    (tests x points), with status 3 where the initial state is impossible."""
+    e_init, possible = initial_void_ratios(prog, theta, jnp)
+    r = simulate_programme_adaptive(theta, prog.p0, e_init, prog.axial_strain, prog.drained,
+                                    e1_eval=e1, rtol=spec.rtol, atol=spec.atol,
+                                    max_steps=spec.max_steps)
+    return r._replace(status=jnp.where(possible, r.status, 3))
+
+
+def make_forward(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
+    """The JAX function ``x -> (y, status)`` of the free parameters ``x`` (no gradient).
+
+    ``y`` (2, tests, points): q (kPa) and the second channel (eps_v, or u in kPa) at
+    the recorded axial strains, by the adaptive scheme of ``spec``; with ``b_lambda``,
+    (3, tests, points) with the breakage index B_lambda (T8.15, -) as third channel
+    (for likelihoods of the PSD after a test, :mod:`bayesgran.inference.joint`).
+    ``status`` (tests,): 0 for a finished simulation (see
+    :mod:`bayesgran.constitutive.adaptive`), 3 where e_shear is on or above the LCL
+    at p0 for these N and lambda.
+    """
+    drained, e1 = jnp.asarray(prog.drained), jnp.asarray(prog.e1)
+
+    def forward(x):
+        theta = _full_theta(x, spec)
+        r = _simulate(prog, spec, theta, e1)
+        channels = [r.q, jnp.where(drained[:, None], r.eps_v, r.u)]
+        if b_lambda:
+            channels.append(cm.breakage_index(r.w_p, theta.b, jnp))
+        return jnp.stack(channels), r.status
+
+    return forward
+
+
+def make_simulator(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
+    """The JAX function ``x -> (y, failed, J)`` of the free parameters ``x``.
+
+    ``y`` as in :func:`make_forward` (``b_lambda``: the third channel B_lambda);
+    ``failed``: number of tests whose simulation failed (float); ``J`` = dy/dx
+    (channels, tests, points, n_free), 0 where the simulation failed. A
+    ``jax.custom_vjp`` whose backward pass is ``J^T g`` (forward-mode inside).
+    """
+    forward = make_forward(prog, spec, b_lambda)
+
+    def outputs(x):
+        y, status = forward(x)
+        return y, (y, status)
+
+    def with_jacobian(x):
+        jac, (y, status) = jax.jacfwd(outputs, has_aux=True)(x)
+        bad = (status != 0) | ~jnp.all(jnp.isfinite(jac), axis=(0, 2, 3))
+        ok = ~jnp.any(bad) & jnp.all(jnp.isfinite(y))
+        jac = jnp.where(ok, jac, 0.0)
+        y = jnp.where(jnp.isfinite(y), y, 0.0)
+        failed = jnp.where(ok, 0.0, jnp.maximum(jnp.sum(bad), 1).astype(jnp.float64))
+        return y, failed, jac
+
+    @jax.custom_vjp
+    def simulate(x):
+        return with_jacobian(x)
+
+    def fwd(x):
+        out = with_jacobian(x)
+        return out, out[2]
+
+    def bwd(jac, cts):
+        ct_y = cts[0]
+        return (jnp.tensordot(ct_y, jac, axes=ct_y.ndim),)
+
+    simulate.defvjp(fwd, bwd)
+    return simulate
