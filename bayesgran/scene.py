@@ -558,9 +558,9 @@ _FORMAT_KEYS = {"header_line": int, "columns": dict, "metadata": dict, "constant
 
 def _check_limits(limits: dict, path: Path, key: str) -> None:
     """``limits = { q_kPa = [lo, hi], ... }``: two finite numbers, lo < hi
-    (:func:`bayesgran._table.limit_bounds`; which names have a range is the reader's to
+    (:func:`bayesgran.io._table.limit_bounds`; which names have a range is the reader's to
     say)."""
-    from ._table import limit_bounds
+    from .io._table import limit_bounds
 
     for name, bounds in limits.items():
         if limit_bounds(bounds) is None:
@@ -575,7 +575,7 @@ def _data_formats(data: dict, path: Path) -> dict | None:
     ``label,value`` lines above it are metadata), ``columns`` (lab column -> canonical
     name, or "ignore"), ``metadata`` (label of a metadata line -> canonical field),
     ``constants`` (canonical field -> value the files do not carry, e.g. drainage) and
-    ``cleaning`` (the opt-in rules of :class:`bayesgran._table.CleaningPolicy`),
+    ``cleaning`` (the opt-in rules of :class:`bayesgran.io._table.CleaningPolicy`),
     ``limits`` (canonical column -> ``[lo, hi]``, a widened plausible range) and, for
     workbooks, ``sheet`` (name or 1-based position).
     Returns block -> reader keyword arguments (``cleaning`` as a policy object).
@@ -583,7 +583,7 @@ def _data_formats(data: dict, path: Path) -> dict | None:
     formats = data.get("format")
     if formats is None:
         return None
-    from ._table import cleaning_policy
+    from .io._table import cleaning_policy
 
     out = {}
     for block, table in formats.items():

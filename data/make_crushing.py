@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from bayesgran.inference.strength import simulate_crushing
-from bayesgran.io_crushing import crushing_tests, write_crushing_csv
+from bayesgran.io.crushing import crushing_tests, write_crushing_csv
 
 HERE = Path(__file__).resolve().parent
 

@@ -6,7 +6,7 @@ The thesis (Tong 2020, ch. 8, table 8.1) gives the 12 parameters of the
 breakage-dependent critical-state model for Cambria sand and Changhe rockfill, and shows
 the measured test curves only in figures, so the shipped tests are simulated from those
 parameters. Each material gets two files: a triaxial programme (drained and undrained
-tests, read by ``bayesgran.io_triaxial.read_triaxial_csv``) and one isotropic
+tests, read by ``bayesgran.io.triaxial.read_triaxial_csv``) and one isotropic
 compression test (``read_isotropic_csv``). ``data/triaxial_truth.csv`` lists the true
 parameters and the noise settings, so a posterior can be compared with the truth.
 
@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bayesgran._csv import atomic_open
+from bayesgran.io._csv import atomic_open
 from bayesgran.constitutive import CAMBRIA_SAND, CHANGHE_ROCKFILL, PARAM_NAMES
 from bayesgran.constitutive.model import icl_pressure, icl_void_ratio
 from bayesgran.constitutive.reference import reference_triaxial

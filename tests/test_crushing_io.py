@@ -1,4 +1,4 @@
-"""Tests of bayesgran.io_crushing: reading, validating and writing single-particle
+"""Tests of bayesgran.io.crushing: reading, validating and writing single-particle
 crushing tests, and the shipped synthetic data files."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bayesgran.errors import DataError
-from bayesgran.io_crushing import (CrushingTests, crushing_tests, read_crushing_csv,
+from bayesgran.io.crushing import (CrushingTests, crushing_tests, read_crushing_csv,
                                    write_crushing_csv)
 
 DATA = Path(__file__).resolve().parent.parent / "data"

@@ -27,7 +27,7 @@ from bayesgran.inference.identifiability import (
     uninformed_parameters,
     weak_contraction,
 )
-from bayesgran.io_triaxial import read_triaxial_csv
+from bayesgran.io.triaxial import read_triaxial_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 CHAINS, DRAWS = 4, 1000

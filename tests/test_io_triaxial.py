@@ -1,4 +1,4 @@
-"""Tests of bayesgran.io_triaxial: reading and validating triaxial and isotropic
+"""Tests of bayesgran.io.triaxial: reading and validating triaxial and isotropic
 compression tests (issue 5)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from bayesgran.errors import DataError
-from bayesgran.io_triaxial import (IsotropicTest, TriaxialTest, read_isotropic_csv,
+from bayesgran.io.triaxial import (IsotropicTest, TriaxialTest, read_isotropic_csv,
                                    read_triaxial_csv)
 
 DATA = Path(__file__).resolve().parent / "data" / "triaxial"

@@ -34,7 +34,7 @@ def joint():
     from bayesgran.constitutive import CHANGHE_ROCKFILL, PARAM_NAMES
     from bayesgran.inference import joint as jt
     from bayesgran.inference import triaxial as tx
-    from bayesgran.io_triaxial import read_isotropic_csv, read_triaxial_csv
+    from bayesgran.io.triaxial import read_isotropic_csv, read_triaxial_csv
 
     tests = [t for t in read_triaxial_csv(DATA / "changhe_rockfill_triaxial.csv")
              if t.name in TESTS]

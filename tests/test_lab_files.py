@@ -1,4 +1,4 @@
-"""Tests of the lab-file plumbing (bayesgran._table) and the oedometer reader (issue 13):
+"""Tests of the lab-file plumbing (bayesgran.io._table) and the oedometer reader (issue 13):
 column mapping, metadata lines, constants, every cleaning rule with the rows it lists,
 the collection of all problems of a file, on small files and on the shipped Dobrany
 sand files (read unedited)."""
@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bayesgran._table import MAX_LISTED, CleaningPolicy, DataProblems, cleaning_policy
+from bayesgran.io._table import MAX_LISTED, CleaningPolicy, DataProblems, cleaning_policy
 from bayesgran.errors import DataError, SceneError
-from bayesgran.io_oedometer import read_oedometer_csv
-from bayesgran.io_triaxial import read_isotropic_csv, read_triaxial_csv
+from bayesgran.io.oedometer import read_oedometer_csv
+from bayesgran.io.triaxial import read_isotropic_csv, read_triaxial_csv
 
 DOBRANY = Path(__file__).resolve().parents[1] / "data" / "dobrany_sand"
 LABEL = "initial void ratio (at the start of the shear)"

@@ -11,7 +11,7 @@ from scipy import stats
 from bayesgran.constitutive import CHANGHE_ROCKFILL, PARAM_NAMES
 from bayesgran.errors import SceneError
 from bayesgran.inference import triaxial as tx
-from bayesgran.io_triaxial import read_triaxial_csv
+from bayesgran.io.triaxial import read_triaxial_csv
 from bayesgran.inference.ou_scale import per_root_ell_name, residual_sd
 
 PRIORS = [{"dist": "HalfNormal", "sigma": 0.05},

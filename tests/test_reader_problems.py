@@ -9,11 +9,11 @@ import re
 import numpy as np
 import pytest
 
-from bayesgran import _table
+from bayesgran.io import _table
 from bayesgran.errors import MAX_LISTED, DataError, DataProblems, Problem
 from bayesgran.evolution.matrix import read_breakage_matrices, read_mixtures
 from bayesgran.io import read_sieve_csv, sieve_curve
-from bayesgran.io_crushing import crushing_tests, read_crushing_csv
+from bayesgran.io.crushing import crushing_tests, read_crushing_csv
 
 
 def write(tmp_path, *lines, name="lab.csv"):
@@ -285,8 +285,8 @@ def test_a_quoted_comment_line_is_a_comment_for_every_reader(tmp_path):
 
 # --- what a refusal quotes of a file (issue 16, hole 10) -------------------------------------
 
-from bayesgran.io_oedometer import read_oedometer_csv  # noqa: E402
-from bayesgran.io_triaxial import read_isotropic_csv, read_triaxial_csv  # noqa: E402
+from bayesgran.io.oedometer import read_oedometer_csv  # noqa: E402
+from bayesgran.io.triaxial import read_isotropic_csv, read_triaxial_csv  # noqa: E402
 
 READERS = [read_sieve_csv, read_crushing_csv, read_triaxial_csv, read_isotropic_csv,
            read_oedometer_csv]

@@ -16,7 +16,7 @@ from bayesgran.errors import DataError, SceneError
 from bayesgran.inference.sampler import SamplerSettings
 from bayesgran.inference.strength import (StrengthSpec, build_strength_model, calibrate_weibull,
                                           default_priors, simulate_crushing)
-from bayesgran.io_crushing import crushing_tests, read_crushing_csv
+from bayesgran.io.crushing import crushing_tests, read_crushing_csv
 from bayesgran.strength import weibull as W
 
 

@@ -120,7 +120,7 @@ def test_one_triaxial_replicate_is_simulated_calibrated_and_written(tmp_path):
 def _ar1_adapter(free=("G0", "H0"), stride=2, oedometer=()):
     from bayesgran.constitutive import CHANGHE_ROCKFILL, PARAM_NAMES
     from bayesgran.inference.triaxial_spec import TriaxialSpec
-    from bayesgran.io_triaxial import read_triaxial_csv
+    from bayesgran.io.triaxial import read_triaxial_csv
 
     data = Path(__file__).resolve().parents[1] / "data" / "changhe_rockfill_triaxial.csv"
     test = [t for t in read_triaxial_csv(data) if t.name == "D1200"][0]
@@ -182,7 +182,7 @@ def test_test_effects_scale_each_replicate_curve_by_factors_that_sum_to_zero_in_
 
 def test_oedometer_replicate_keeps_the_anchor_and_follows_the_k0_line():
     from bayesgran.constitutive import CHANGHE_ROCKFILL as CH
-    from bayesgran.io_oedometer import OedometerTest
+    from bayesgran.io.oedometer import OedometerTest
 
     sv = np.geomspace(25.0, 3200.0, 8)
     oed = OedometerTest("OED", sv, np.linspace(0.0, 0.05, 8), 0.42)
@@ -202,7 +202,7 @@ def test_a_truth_with_the_oedometer_anchor_above_the_lcl_fails_as_the_likelihood
     divergent, R-hat 1.97)."""
     from bayesgran.constitutive import CHANGHE_ROCKFILL as CH
     from bayesgran.inference import triaxial as tx
-    from bayesgran.io_oedometer import OedometerTest
+    from bayesgran.io.oedometer import OedometerTest
 
     sv = np.geomspace(25.0, 3200.0, 8)
     k0 = cm.jaky_k0(CH.M)

@@ -15,7 +15,7 @@ pytest.importorskip("jax")
 from bayesgran.constitutive import CHANGHE_ROCKFILL, PARAM_NAMES
 from bayesgran.errors import SceneError
 from bayesgran.inference import triaxial as tx
-from bayesgran.io_triaxial import read_triaxial_csv
+from bayesgran.io.triaxial import read_triaxial_csv
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 

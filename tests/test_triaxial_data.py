@@ -13,7 +13,7 @@ import pytest
 from bayesgran.constitutive import CAMBRIA_SAND, CHANGHE_ROCKFILL, PARAM_NAMES
 from bayesgran.constitutive.model import icl_pressure, icl_void_ratio
 from bayesgran.constitutive.reference import reference_triaxial
-from bayesgran.io_triaxial import read_isotropic_csv, read_triaxial_csv
+from bayesgran.io.triaxial import read_isotropic_csv, read_triaxial_csv
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 

@@ -14,8 +14,8 @@ from bayesgran.constitutive import CHANGHE_ROCKFILL, PARAM_NAMES
 from bayesgran.constitutive import model as cm
 from bayesgran.errors import DataError, SceneError
 from bayesgran.inference import triaxial as tx
-from bayesgran.io_oedometer import OedometerTest
-from bayesgran.io_triaxial import IsotropicTest, TriaxialTest, read_isotropic_csv, read_triaxial_csv
+from bayesgran.io.oedometer import OedometerTest
+from bayesgran.io.triaxial import IsotropicTest, TriaxialTest, read_isotropic_csv, read_triaxial_csv
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 

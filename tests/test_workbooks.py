@@ -11,8 +11,8 @@ import pytest
 from bayesgran.cli import main
 from bayesgran.errors import DataError, SceneError
 from bayesgran.io import read_sieve_csv
-from bayesgran.io_oedometer import read_oedometer_csv
-from bayesgran.io_triaxial import read_triaxial_csv
+from bayesgran.io.oedometer import read_oedometer_csv
+from bayesgran.io.triaxial import read_triaxial_csv
 from bayesgran.scene import load_scene
 
 openpyxl = pytest.importorskip("openpyxl")

@@ -56,8 +56,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._csv import comment_block, read_lines, records
-from .._table import ProblemLog, cell_number
+from ..io._csv import comment_block, read_lines, records
+from ..io._table import ProblemLog, cell_number
 from ..errors import DataError
 
 __all__ = ["ROW_SUM_TOL", "PERCENT_SUM_TOL", "BreakageMatrix", "MixtureRecord", "MixtureTable",

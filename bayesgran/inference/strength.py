@@ -52,7 +52,7 @@ import xarray as xr
 
 from .._math import pytensor_namespace
 from ..errors import DataError, SceneError
-from ..io_crushing import CrushingTests, crushing_tests
+from ..io.crushing import CrushingTests, crushing_tests
 from ..strength import weibull
 from .sampler import SamplerSettings
 from .priors import make_prior
@@ -230,7 +230,7 @@ def calibrate_weibull(tests: CrushingTests, spec: StrengthSpec = StrengthSpec(),
     Parameters
     ----------
     tests : CrushingTests
-        From :func:`bayesgran.io_crushing.read_crushing_csv` or :func:`simulate_crushing`.
+        From :func:`bayesgran.io.crushing.read_crushing_csv` or :func:`simulate_crushing`.
     spec : StrengthSpec
     sampler : SamplerSettings
     source : str, optional

@@ -44,8 +44,8 @@ class TriaxialKind(SceneKind):
     def load_data(self, scene):
         """(triaxial tests, isotropic tests, oedometer tests), each file read with its
         block's ``[data.format]`` (lab column names, metadata lines, cleaning)."""
-        from ..io_oedometer import read_oedometer_csv
-        from ..io_triaxial import read_isotropic_csv, read_triaxial_csv
+        from ..io.oedometer import read_oedometer_csv
+        from ..io.triaxial import read_isotropic_csv, read_triaxial_csv
 
         tests = [t for path in scene.data_paths
                  for t in read_triaxial_csv(path, **data_format(scene, "triaxial"))]

@@ -36,7 +36,7 @@ class WeibullKind(SceneKind):
                             xi=float(positive(section.get("xi", 1.0), path, "strength.xi")))
 
     def load_data(self, scene):
-        from ..io_crushing import read_crushing_csv
+        from ..io.crushing import read_crushing_csv
         return read_crushing_csv(scene.data_path, **data_format(scene, "crushing"))
 
     def check_model(self, scene, data) -> list:

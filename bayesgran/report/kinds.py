@@ -37,7 +37,7 @@ def _png(fig, out_dir: Path, name: str) -> str:
 
 def weibull_figures(idata, out_dir) -> list[tuple[str, str]]:
     """The Weibull plot: [(heading, img tag)]."""
-    from ..io_crushing import crushing_tests
+    from ..io.crushing import crushing_tests
     from .strength_figures import plot_weibull
 
     cd = idata.constant_data

@@ -9,7 +9,7 @@ strength is drawn from the scene's Weibull law
 limit is recorded unbroken at it (right-censored), as the likelihood reads it.
 
 A simulated programme in which fewer than three particles break is kept: a reader
-refuses such a file (:func:`bayesgran.io_crushing.crushing_tests`), but the likelihood
+refuses such a file (:func:`bayesgran.io.crushing.crushing_tests`), but the likelihood
 is defined for it, and dropping those truths would truncate the prior that SBC checks
 against.
 
@@ -29,7 +29,7 @@ import xarray as xr
 from ..inference.priors import draw_prior
 from ..inference.strength import (StrengthSpec, calibrate_weibull, default_priors,
                                   reference_size, simulate_crushing)
-from ..io_crushing import CrushingTests
+from ..io.crushing import CrushingTests
 
 __all__ = ["WeibullAdapter"]
 

@@ -120,7 +120,7 @@ def verify(folder: Path, data, truth: dict[str, float]) -> None:
     """Raise unless the written files read back (bayesgran's readers) as the replicate's
     arrays and truth exactly."""
     from bayesgran.inference.triaxial import read_truth
-    from bayesgran.io_triaxial import read_isotropic_csv, read_triaxial_csv
+    from bayesgran.io.triaxial import read_isotropic_csv, read_triaxial_csv
 
     tests = read_triaxial_csv(folder / FILES["triaxial"])
     iso = read_isotropic_csv(folder / FILES["isotropic"])

@@ -22,7 +22,7 @@ from .sampling import sample_triaxial
 
 def read_truth(path, material: str) -> dict[str, float]:
     """``material,parameter,value`` rows of a truth file (``data/triaxial_truth.csv``)."""
-    from ..._csv import read_lines
+    from ...io._csv import read_lines
 
     truth = {}
     lines = [ln for ln in read_lines(path) if ln.strip() and not ln.startswith("#")]

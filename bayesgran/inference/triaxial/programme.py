@@ -154,7 +154,7 @@ def _oedometer_rows(test):
 
 
 def programme(tests, isotropic=(), oedometer=()) -> Programme:
-    """Pack :class:`~bayesgran.io_triaxial.TriaxialTest` s, isotropic and oedometer tests.
+    """Pack :class:`~bayesgran.io.triaxial.TriaxialTest` s, isotropic and oedometer tests.
 
     A triaxial test gives ``metadata["e_init"]`` or ``metadata["e_shear"]`` (exactly
     one); its axial strains must increase strictly (the AR(1) residuals are degenerate

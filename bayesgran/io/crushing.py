@@ -47,8 +47,8 @@ import numpy as np
 
 from ._csv import atomic_open, finite_vector, format_value, meta_value
 from ._table import ProblemLog, Row, Schema, Table, shown_names
-from .errors import DataError
-from .strength.weibull import jaeger_stress
+from ..errors import DataError
+from ..strength.weibull import jaeger_stress
 
 __all__ = ["CrushingTests", "LIMITS", "MIN_BROKEN", "crushing_tests", "read_crushing_csv",
            "write_crushing_csv"]
@@ -175,7 +175,7 @@ def read_crushing_csv(path: str | os.PathLike, **layout) -> CrushingTests:
     **layout
         The lab's layout, as a scene's ``[data.format.crushing]`` gives it:
         ``header_line``, ``columns``, ``metadata``, ``constants``, ``sheet``, ``limits``
-        (widened plausible ranges, :data:`LIMITS`) (:mod:`bayesgran._table`).
+        (widened plausible ranges, :data:`LIMITS`) (:mod:`bayesgran.io._table`).
 
     Returns
     -------

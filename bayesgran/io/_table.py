@@ -56,7 +56,7 @@ import numpy as np
 
 from ._csv import (WORKBOOK_SUFFIXES, comment_block, is_workbook, meta_value, parse_number,
                    read_lines, records, workbook_records)
-from .errors import MAX_LISTED, DataError, DataProblems, Problem, SceneError
+from ..errors import MAX_LISTED, DataError, DataProblems, Problem, SceneError
 
 __all__ = ["CleaningPolicy", "CleaningRecord", "DataProblems", "MAX_LISTED", "Problem",
            "ProblemLog", "Row", "Schema", "Table", "cell_number", "cleaning_policy",

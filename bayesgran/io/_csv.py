@@ -18,7 +18,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from .errors import DataError
+from ..errors import DataError
 
 __all__ = ["WORKBOOK_SUFFIXES", "read_lines", "comment_block", "records", "is_workbook",
            "workbook_records", "parse_number", "meta_value", "format_value", "atomic_open",

@@ -37,7 +37,7 @@ The per-test values (``test``, ``drainage``, ``p0_kPa``, ``e_init``, ``e_shear``
 also come from a metadata line above the header or from ``constants``; the lab's own
 column names are mapped with ``columns`` and real-file imperfections are handled by an
 opt-in ``cleaning`` policy (``merge_repeated``, ``backward_tolerance`` in the strain
-column's unit, ``skip_blank_rows``): see :mod:`bayesgran._table` for these reader
+column's unit, ``skip_blank_rows``): see :mod:`bayesgran.io._table` for these reader
 keywords and the TOML table they mirror.
 
 Drainage rule: a drained test requires ``eps_v`` on every row and must leave ``u_kPa``
@@ -103,7 +103,7 @@ LIMITS = {"p0_kpa": (0.0, STRESS_LIMIT_KPA), "q_kpa": (-STRESS_LIMIT_KPA, STRESS
           "sigma_v_kpa": (0.0, STRESS_LIMIT_KPA),
           "axial_strain_pct": (-100.0, 100.0), "eps_v_pct": (-100.0, 100.0)}
 """Plausible ranges of the stress and percent-strain columns of the triaxial, isotropic
-and oedometer readers, in their own units (:class:`bayesgran._table.Schema`). Void
+and oedometer readers, in their own units (:class:`bayesgran.io._table.Schema`). Void
 ratios have their rule, (0, 3), and a strain above 1 in a fraction column is refused
 as a percentage."""
 
@@ -238,7 +238,7 @@ def read_triaxial_csv(path: str | os.PathLike, columns: Mapping[str, str] | None
         The file.
     columns, metadata, constants, cleaning, header_line, sheet, limits : optional
         The lab's layout, the opt-in cleaning and widened plausible ranges
-        (:mod:`bayesgran._table`, :data:`LIMITS`; ``sheet`` for a workbook); by default
+        (:mod:`bayesgran.io._table`, :data:`LIMITS`; ``sheet`` for a workbook); by default
         the canonical layout, nothing cleaned.
 
     Returns

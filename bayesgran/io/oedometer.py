@@ -11,7 +11,7 @@ then one row per reading::
     OED1,0.996,40,0.0236
 
 Canonical columns (case-insensitive; the lab's own names are mapped with ``columns``,
-see :mod:`bayesgran._table`):
+see :mod:`bayesgran.io._table`):
 
 * ``sigma_v_kPa``: vertical effective stress, kPa, > 0, required; strictly increasing
   along the loading branch.
@@ -28,7 +28,7 @@ The rows after the (last) maximum of ``sigma_v_kPa`` are the unloading branch: r
 unless the cleaning policy sets ``split_unloading``, which keeps them apart
 (``OedometerTest.unloading_*``; they must decrease strictly). ``merge_repeated``,
 ``backward_tolerance`` (kPa) and ``skip_blank_rows`` act on the loading branch as in
-:mod:`bayesgran.io_triaxial`. The void ratio follows from 1D compression,
+:mod:`bayesgran.io.triaxial`. The void ratio follows from 1D compression,
 ``dh/h0 = -de / (1 + e0)``: ``e = e0 - (1 + e0) * axial_strain``.
 """
 
@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._table import CleaningPolicy, CleaningRecord, Row, Schema, Table, freeze, line_span
-from .io_triaxial import MIN_POINTS, STEMS, limits_of
+from .triaxial import MIN_POINTS, STEMS, limits_of
 
 __all__ = ["OedometerTest", "oedometer_void_ratio", "read_oedometer_csv"]
 
@@ -128,7 +128,7 @@ def read_oedometer_csv(path: str | os.PathLike, columns: Mapping[str, str] | Non
         The file.
     columns, metadata, constants, cleaning, header_line, sheet, limits : optional
         The lab's layout, the opt-in cleaning and widened plausible ranges
-        (:mod:`bayesgran._table`, :data:`bayesgran.io_triaxial.LIMITS`; ``sheet`` for a
+        (:mod:`bayesgran.io._table`, :data:`bayesgran.io.triaxial.LIMITS`; ``sheet`` for a
         workbook).
 
     Returns

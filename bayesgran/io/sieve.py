@@ -56,14 +56,13 @@ import math
 import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from bayesgran._csv import atomic_open, finite_vector, format_value, meta_value, parse_number
-from bayesgran._table import ProblemLog, Row, Schema, Table, cell_number, shown_names
-from bayesgran.errors import DataError
+from ._csv import atomic_open, finite_vector, format_value, meta_value, parse_number
+from ._table import ProblemLog, Row, Schema, Table, cell_number, shown_names
+from ..errors import DataError
 
 __all__ = ["SIEVING_LOSS_PCT", "SieveCurve", "SieveData", "read_sieve_csv", "sieve_curve",
            "write_sieve_csv"]
@@ -268,7 +267,7 @@ def read_sieve_csv(path: str | os.PathLike,
         The lab's layout, as a scene's ``[data.format.sieve]`` gives it:
         ``header_line``, ``columns`` (lab name -> canonical name or "ignore"),
         ``metadata``, ``constants`` (e.g. ``sample = "Dobrany"`` for a one-curve file),
-        ``sheet`` (a workbook's sheet, for ``.xlsx`` files) (:mod:`bayesgran._table`).
+        ``sheet`` (a workbook's sheet, for ``.xlsx`` files) (:mod:`bayesgran.io._table`).
 
     Returns
     -------
