@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 __all__ = ["BayesgranError", "DataError", "DataProblems", "MAX_LISTED", "Problem",
-           "SceneError", "SimulationError"]
+           "ResultExistsError", "SceneError", "SimulationError"]
 
 MAX_LISTED = 20
 """Most problems a :class:`DataProblems` message lists; the rest are counted."""
@@ -120,3 +120,7 @@ class SceneError(BayesgranError, ValueError):
 
 class SimulationError(BayesgranError, RuntimeError):
     """A model evaluation failed (non-finite result, solver did not converge)."""
+
+
+class ResultExistsError(BayesgranError, FileExistsError):
+    """A result file exists and ``force`` was not given."""

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bayesgran.io._csv import atomic_open
+from bayesgran.io.atomic import atomic_open
 from bayesgran.constitutive import CAMBRIA_SAND, CHANGHE_ROCKFILL, PARAM_NAMES
 from bayesgran.constitutive.model import icl_pressure, icl_void_ratio
 from bayesgran.constitutive.reference import reference_triaxial

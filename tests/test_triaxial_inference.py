@@ -248,15 +248,20 @@ def test_numpyro_samples_from_the_laplace_start(monkeypatch):
 
 
 def test_read_truth(tmp_path):
-    truth = tx.read_truth(DATA / "triaxial_truth.csv", "cambria_sand")
+    from bayesgran.io.truth import read_truth
+
+    truth = read_truth(DATA / "triaxial_truth.csv", "cambria_sand")
     assert truth["N"] == 96800.0 and truth["sd_rel_q"] == 0.02
     assert set(PARAM_NAMES) <= set(truth)
-    with pytest.raises(DataError, match="no rows for material 'ballast'"):
-        tx.read_truth(DATA / "triaxial_truth.csv", "ballast")
+    with pytest.raises(DataError, match="no rows for material 'ballast'.*'cambria_sand'"):
+        read_truth(DATA / "triaxial_truth.csv", "ballast")
     bad = tmp_path / "t.csv"
-    bad.write_text("material,parameter,value\nx,G0\n")
-    with pytest.raises(DataError, match="row 2"):
-        tx.read_truth(bad, "x")
+    bad.write_text("# provenance\nmaterial,parameter,value\nx,G0\n")
+    with pytest.raises(DataError, match=r"line 3.*\(2 cells\)"):
+        read_truth(bad, "x")
+    bad.write_text('material,parameter,value\nx,G0,"1,5"\n')    # a quoted comma is one cell
+    with pytest.raises(DataError, match=r"line 2.*'1,5' is not a finite number"):
+        read_truth(bad, "x")
 
 
 @pytest.mark.slow

@@ -18,16 +18,13 @@ import socket
 import tempfile
 from pathlib import Path
 
-from ..errors import BayesgranError
+from ..errors import BayesgranError, ResultExistsError
+from ..io.atomic import atomic_write
 
 __all__ = ["OutputError", "ResultExistsError", "RunInProgressError", "atomic_write",
            "atomic_write_bytes", "atomic_write_text", "check_output_dir", "close_run",
            "marker_path", "open_run", "partial_path", "partial_report_dir", "read_marker",
            "read_netcdf", "write_netcdf"]
-
-
-class ResultExistsError(BayesgranError, FileExistsError):
-    """A result file exists and ``force`` was not given."""
 
 
 class RunInProgressError(ResultExistsError):
@@ -56,30 +53,6 @@ def check_output_dir(path) -> Path:
     except OSError as exc:
         raise OutputError(f"output folder {path}: cannot write in {existing} "
                           f"({exc.strerror or exc})") from None
-    return path
-
-
-def atomic_write(path, write, force: bool = False) -> Path:
-    """Call ``write(tmp)`` on a temporary file next to ``path``, then rename it there.
-
-    Refuses to replace an existing ``path`` unless ``force``; an interrupted write
-    leaves the earlier file intact and no temporary file behind.
-    """
-    path = Path(path)
-    if path.exists() and not force:
-        raise ResultExistsError(f"{path} exists; pass --force (force=True) to replace it")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would hide results from co-workers
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 

@@ -6,7 +6,8 @@
 - :mod:`.oedometer`: 1D (oedometer) compression;
 - :mod:`._table` and :mod:`._csv`: the plumbing they share (file and workbook
   reading, the header, column and unit handling, the problem log that names file,
-  line and column, the cleaning policy, the atomic writer).
+  line and column, the cleaning policy);
+- :mod:`.atomic`: the one atomic writer, used for every file bayesgran writes.
 
 The readers of the breakage-matrix and mixture tables are in
 :mod:`bayesgran.evolution.matrix`, next to the matrices they build.

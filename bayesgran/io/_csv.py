@@ -7,13 +7,10 @@ the target.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import math
 import os
 import re
-import stat
-import tempfile
 from collections.abc import Iterator
 
 import numpy as np
@@ -21,7 +18,7 @@ import numpy as np
 from ..errors import DataError
 
 __all__ = ["WORKBOOK_SUFFIXES", "read_lines", "comment_block", "records", "is_workbook",
-           "workbook_records", "parse_number", "meta_value", "format_value", "atomic_open",
+           "workbook_records", "parse_number", "meta_value", "format_value",
            "finite_vector"]
 
 WORKBOOK_SUFFIXES = (".xlsx", ".xlsm")
@@ -165,26 +162,6 @@ def meta_value(text: str) -> float | str:
 def format_value(value) -> str:
     """A metadata value as written back (floats exactly, by repr)."""
     return repr(float(value)) if isinstance(value, (float, np.floating)) else str(value)
-
-
-@contextlib.contextmanager
-def atomic_open(path: str) -> Iterator:
-    """Text file beside ``path``, renamed over it only if the block succeeds; an existing
-    file's permissions are kept (new files get 0o644)."""
-    mode = stat.S_IMODE(os.stat(path).st_mode) if os.path.exists(path) else 0o644
-    fd, temporary = tempfile.mkstemp(prefix=".", suffix=".tmp",
-                                     dir=os.path.dirname(os.path.abspath(path)))
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(temporary, mode)
-        os.replace(temporary, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temporary)
-        raise
 
 
 def finite_vector(values, column: str, fail) -> np.ndarray:

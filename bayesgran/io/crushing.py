@@ -45,7 +45,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._csv import atomic_open, finite_vector, format_value, meta_value
+from ._csv import finite_vector, format_value, meta_value
+from .atomic import atomic_open
 from ._table import ProblemLog, Row, Schema, Table, shown_names
 from ..errors import DataError
 from ..strength.weibull import jaeger_stress

@@ -60,7 +60,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._csv import atomic_open, finite_vector, format_value, meta_value, parse_number
+from ._csv import finite_vector, format_value, meta_value, parse_number
+from .atomic import atomic_open
 from ._table import ProblemLog, Row, Schema, Table, cell_number, shown_names
 from ..errors import DataError
 

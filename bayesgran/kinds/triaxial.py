@@ -263,7 +263,7 @@ def _parse_joint(section: dict, raw: dict, path: Path) -> dict:
 
 def _truth(scene) -> dict | None:
     """The scene's ``truth_path`` values (synthetic data), or None."""
-    from ..inference.triaxial import read_truth
+    from ..io.truth import read_truth
 
     ks = scene.kind_spec
     return read_truth(ks["truth_path"], ks["truth_material"]) if ks["truth_path"] else None

@@ -119,7 +119,7 @@ def header(path: Path, root) -> str:
 def verify(folder: Path, data, truth: dict[str, float]) -> None:
     """Raise unless the written files read back (bayesgran's readers) as the replicate's
     arrays and truth exactly."""
-    from bayesgran.inference.triaxial import read_truth
+    from bayesgran.io.truth import read_truth
     from bayesgran.io.triaxial import read_isotropic_csv, read_triaxial_csv
 
     tests = read_triaxial_csv(folder / FILES["triaxial"])

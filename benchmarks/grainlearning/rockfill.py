@@ -111,7 +111,8 @@ def load_replicate(name: str, triaxial, isotropic, truth_csv, scene=SCENE) -> Re
     """Read a replicate's data and truth; free / fixed parameters and tolerances from
     the rockfill scene (its own data paths are not used)."""
     from bayesgran.io.triaxial import read_isotropic_csv, read_triaxial_csv
-    from bayesgran.inference.triaxial import programme, read_truth
+    from bayesgran.inference.triaxial import programme
+    from bayesgran.io.truth import read_truth
     from bayesgran.kinds.triaxial import triaxial_spec
     from bayesgran.scene import load_scene
 

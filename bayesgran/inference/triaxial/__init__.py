@@ -118,7 +118,7 @@ NUTS), :mod:`.predictive` (predictive paths, held-out density), :mod:`.calibrati
 below are the public ones of all of them.
 """
 
-from .calibration import add_triaxial_results, calibrate_triaxial, read_truth, sampled_as
+from .calibration import add_triaxial_results, calibrate_triaxial, sampled_as
 from .identification import contraction, fisher_groups, identification, posterior_mean
 from .model import (SCALE_FLOOR, build_triaxial_model, centred_effects, channel_scales,
                     isotropic_fit, lcl_reference, oedometer_k0, triaxial_block,
@@ -137,5 +137,5 @@ __all__ = ["CORRELATION", "NOISE", "NUTS_SAMPLERS", "SCALE_FLOOR", "TEST_EFFECT"
            "fisher_groups", "identification", "initial_void_ratios", "isotropic_fit",
            "laplace_covariance", "laplace_start", "lcl_reference", "make_forward",
            "make_simulator", "oedometer_k0", "posterior_mean", "predict_at_points",
-           "predict_paths", "programme", "read_truth", "sample_triaxial", "sampled_as",
+           "predict_paths", "programme", "sample_triaxial", "sampled_as",
            "test_log_density", "triaxial_block", "triaxial_coords", "triaxial_start"]

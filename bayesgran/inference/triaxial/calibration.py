@@ -9,7 +9,6 @@ from collections.abc import Mapping
 import numpy as np
 import pymc as pm
 
-from ...errors import DataError
 from ..lcl import LCL_REFERENCE
 from ..ou_scale import per_root_ell_name
 from ..triaxial_spec import NOISE, NOISE_PARAMETERS, TriaxialSpec
@@ -18,23 +17,6 @@ from .model import build_triaxial_model, lcl_reference, triaxial_start
 from .predictive import predict_paths
 from .programme import Programme, programme
 from .sampling import sample_triaxial
-
-
-def read_truth(path, material: str) -> dict[str, float]:
-    """``material,parameter,value`` rows of a truth file (``data/triaxial_truth.csv``)."""
-    from ...io._csv import read_lines
-
-    truth = {}
-    lines = [ln for ln in read_lines(path) if ln.strip() and not ln.startswith("#")]
-    for i, line in enumerate(lines[1:], start=2):
-        cells = [c.strip() for c in line.split(",")]
-        if len(cells) != 3:
-            raise DataError(f"a truth row is material,parameter,value (row {i})", path)
-        if cells[0] == material:
-            truth[cells[1]] = float(cells[2])
-    if not truth:
-        raise DataError(f"no rows for material '{material}'", path)
-    return truth
 
 
 def _constant_data(prog: Programme, scales: np.ndarray):
