@@ -16,9 +16,47 @@ from ..inference.store import atomic_write_bytes
 from .figures import png_bytes
 from .results import ESS_MIN, RHAT_MAX
 
-__all__ = ["num", "cell", "table", "meta_value", "readable", "display_path", "seconds",
-           "interval", "STAT_HEADER", "stat_cells",
-           "flag_notes", "Figures", "Sections"]
+__all__ = ["CSS", "page", "num", "cell", "table", "meta_value", "readable", "display_path",
+           "seconds", "interval", "STAT_HEADER", "stat_cells", "flag_notes", "Figures",
+           "Sections"]
+
+CSS = """
+body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; color: #222;
+       max-width: 1250px; margin: 0 auto; padding: 1em 2em 3em; line-height: 1.45; }
+h1 { border-bottom: 3px solid #2c7fb8; padding-bottom: .2em; }
+h2 { border-bottom: 1px solid #bbb; margin-top: 2em; padding-bottom: .15em; }
+table { border-collapse: collapse; margin: .6em 0 1em; font-size: .9em; }
+th, td { border: 1px solid #ccc; padding: .25em .6em; text-align: right; }
+th { background: #eef3f8; } td.name, th.name { text-align: left; }
+table.meta td, table.meta th { text-align: left; }
+td.flag { background: #fbd5d0; color: #8b1a0e; font-weight: 600; }
+.note { background: #fff4e5; border-left: 4px solid #e08a00; padding: .4em .8em; margin: .5em 0; }
+.ok { background: #eaf6ea; border-left: 4px solid #3a9a3a; padding: .4em .8em; margin: .5em 0; }
+.howto { background: #f4f6f8; padding: .6em 1em; border-radius: 4px; }
+figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
+figcaption { font-size: .9em; color: #555; }
+td.iv { white-space: nowrap; }
+td.unsure { background: #fff0c8; color: #7a4b00; font-weight: 600; }
+td.name { max-width: 40em; }
+.toc { font-size: .9em; color: #444; }
+.blocks { display: flex; flex-wrap: wrap; gap: 0 1.5em; align-items: flex-start; }
+.block { flex: 0 0 auto; width: min-content; }
+.block p { font-size: .9em; margin: .2em 0; min-width: 24em; } .block table { font-size: .82em; }
+details { margin: .6em 0 1em; } summary { cursor: pointer; font-weight: 600; }
+pre { white-space: pre-wrap; }
+img { max-width: 100%; }
+table.params td, table.params th, table.facts td, table.facts th { border: 1px solid #ccc;
+       padding: 3px 6px; }
+table.params td.text { text-align: left; }
+"""
+"""The style sheet of every report page."""
+
+
+def page(title: str, body: str) -> str:
+    """A whole report page (self-contained HTML: styles inline, figures embedded)."""
+    return (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
+            f"<title>{escape(title)}</title><style>{CSS}</style></head><body>"
+            f"{body}</body></html>")
 
 
 def num(x, kind: str = "g") -> str:

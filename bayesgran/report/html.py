@@ -17,7 +17,7 @@ from ..psd.grading import INTERPOLATIONS
 from ..provenance import PREFIX
 from ._html import STAT_HEADER as _STAT_HEADER
 from ._html import Figures as _Figures
-from ._html import Sections
+from ._html import Sections, page
 from ._html import cell as _cell
 from ._html import flag_notes as _flag_notes
 from ._html import meta_value as _meta
@@ -34,30 +34,6 @@ from .sections import evolution_section, indices_section, stability_section
 
 __all__ = ["build_report"]
 
-_CSS = """
-body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; color: #222;
-       max-width: 1250px; margin: 0 auto; padding: 1em 2em 3em; line-height: 1.45; }
-h1 { border-bottom: 3px solid #2c7fb8; padding-bottom: .2em; }
-h2 { border-bottom: 1px solid #bbb; margin-top: 2em; padding-bottom: .15em; }
-table { border-collapse: collapse; margin: .6em 0 1em; font-size: .9em; }
-th, td { border: 1px solid #ccc; padding: .25em .6em; text-align: right; }
-th { background: #eef3f8; } td.name, th.name { text-align: left; }
-table.meta td, table.meta th { text-align: left; }
-td.flag { background: #fbd5d0; color: #8b1a0e; font-weight: 600; }
-.note { background: #fff4e5; border-left: 4px solid #e08a00; padding: .4em .8em; margin: .5em 0; }
-.ok { background: #eaf6ea; border-left: 4px solid #3a9a3a; padding: .4em .8em; margin: .5em 0; }
-.howto { background: #f4f6f8; padding: .6em 1em; border-radius: 4px; }
-figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
-figcaption { font-size: .9em; color: #555; }
-td.iv { white-space: nowrap; }
-td.unsure { background: #fff0c8; color: #7a4b00; font-weight: 600; }
-td.name { max-width: 40em; }
-.toc { font-size: .9em; color: #444; }
-.blocks { display: flex; flex-wrap: wrap; gap: 0 1.5em; align-items: flex-start; }
-.block { flex: 0 0 auto; width: min-content; }
-.block p { font-size: .9em; margin: .2em 0; min-width: 24em; } .block table { font-size: .82em; }
-details { margin: .6em 0 1em; } summary { cursor: pointer; font-weight: 600; }
-"""
 
 _HOWTO = (
     "How to read this: each PSD panel compares the measured sieve curve (red dots) with "
@@ -321,7 +297,4 @@ def build_report(idata, out_dir, title: str | None = None) -> Path:
     body = [f"<h1>{escape(title)}</h1>", status_banner(idata), sections.contents(),
             _header(idata, rows + law_rows, run), psd, summary, evolution, indices,
             stability, diagnostics, comparison, provenance]
-    page = (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
-            f"<title>{escape(title)}</title><style>{_CSS}</style></head><body>"
-            + "\n".join(body) + "</body></html>")
-    return atomic_write_text(page, out_dir / "report.html")
+    return atomic_write_text(page(title, "\n".join(body)), out_dir / "report.html")

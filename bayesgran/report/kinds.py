@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 
 from .._arviz import ESS_MIN, RHAT_MAX, az
 from ..inference.store import atomic_write_bytes, atomic_write_text
+from ._html import page
 from .figures import _arviz_plotting
 from .provenance import provenance_section, status_banner
 
@@ -135,9 +136,4 @@ def build_kind_report(idata, out_dir, title: str | None, params: list[str],
     for heading, img in figures:
         parts += [f"<h2>{html.escape(heading)}</h2>", img]
     parts.append(provenance_section(idata, "<h2>Provenance</h2>"))
-    page = ("<!doctype html><html><head><meta charset='utf-8'><title>"
-            f"{html.escape(title or kind)}</title><style>body{{font-family:sans-serif;"
-            "max-width:1100px;margin:2em auto} table{border-collapse:collapse} "
-            "td,th{border:1px solid #ccc;padding:3px 6px} img{max-width:100%}</style>"
-            "</head><body>" + "\n".join(parts) + "</body></html>")
-    return atomic_write_text(page, out_dir / "report.html")
+    return atomic_write_text(page(title or kind, "\n".join(parts)), out_dir / "report.html")

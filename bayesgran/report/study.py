@@ -24,24 +24,12 @@ from ..errors import BayesgranError
 from ..inference.store import atomic_write_text
 from ..study.sbc import expected_band
 from ..study.summary import convergence_flags, mixed_sources
-from ._html import Figures, Sections, cell, num, table
+from ._html import Figures, Sections, cell, num, page, table
 from .provenance import provenance_section
 from .results import ESS_MIN, RHAT_MAX
 
 __all__ = ["build_study_report", "is_study_file", "read_study"]
 
-_CSS = """
-body { font-family: system-ui, sans-serif; color: #222; max-width: 1250px; margin: 0 auto;
-       padding: 1em 2em 3em; line-height: 1.45; }
-h1 { border-bottom: 3px solid #2c7fb8; } h2 { border-bottom: 1px solid #bbb; margin-top: 2em; }
-table { border-collapse: collapse; margin: .6em 0 1em; font-size: .9em; }
-th, td { border: 1px solid #ccc; padding: .25em .6em; text-align: right; }
-th { background: #eef3f8; } td.name, th.name { text-align: left; }
-table.meta td, table.meta th { text-align: left; } pre { white-space: pre-wrap; }
-td.flag { background: #fbd5d0; color: #8b1a0e; font-weight: 600; }
-figure img { max-width: 100%; border: 1px solid #ddd; } figcaption { color: #555; }
-.toc { font-size: .9em; color: #444; }
-"""
 _BAR, _BAND, _MISS = "#2c7fb8", "#bbbbbb", "#d7301f"
 _FLAG_P = 0.01  # SBC and coverage p-values below this are flagged
 
@@ -289,8 +277,5 @@ def build_study_report(study, out_dir, title: str | None = None) -> Path:
         sections.h2("run", "Run facts") + _facts_table(study),
         sections.h2("flagged", "Flagged replicates") + _flagged_table(study),
         provenance_section(study, sections.h2("provenance", "Provenance"))]
-    page = (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
-            f"<title>{escape(title)}</title><style>{_CSS}</style></head><body>"
-            f"<h1>{escape(title)}</h1>" + sections.contents() + "\n".join(parts)
-            + "</body></html>")
-    return atomic_write_text(page, out_dir / "report.html")
+    body = f"<h1>{escape(title)}</h1>" + sections.contents() + "\n".join(parts)
+    return atomic_write_text(page(title, body), out_dir / "report.html")

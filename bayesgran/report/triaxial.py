@@ -123,12 +123,6 @@ CONTRACTION_NOTE = (
 COVERAGE_NOTE = ("Coverage: whether the equal-tailed 90 % interval [5 %, 95 %] contains "
                  "the truth.")
 
-_STYLE = ("<style>img{max-width:100%}"
-          "table.params,table.facts{border-collapse:collapse;margin:0.5em 0}"
-          "table.params td,table.params th,table.facts td,table.facts th"
-          "{border:1px solid #ccc;padding:3px 6px}"
-          "table.params td{text-align:right}"
-          "table.params td.name,table.params td.text{text-align:left}</style>")
 
 
 # --- section 2: residuals ---------------------------------------------------------------
@@ -521,7 +515,7 @@ def triaxial_sections(idata, out_dir) -> list[tuple[str, str]]:
     fig, caption = e_lnp_figure(prog, theta, _k0(idata, theta) if prog.oed is not None
                                 else (math.nan, ""))
     elnp = _png(fig, out_dir, "triaxial_e_lnp") + f"<p>{html.escape(caption)}</p>"
-    paths = _STYLE + paths
+
     ident = identification_section(idata)
     has_truth = bool(truth(idata))
     return [("Triaxial tests: observed curves and posterior predictive bands", paths),
