@@ -179,10 +179,15 @@ def test_psd_adapter_refuses_what_it_cannot_simulate(tmp_path, body, key):
         make_adapter(scene, curves)
 
 
-def test_no_adapter_for_other_scene_kinds():
-    scene = load_scene(ROOT / "models" / "joint_rockfill.toml")
-    with pytest.raises(SceneError, match="scene.kind"):
-        make_adapter(scene, load_data(scene))
+def test_a_kind_without_an_adapter_is_refused_with_the_kinds_that_have_one():
+    from bayesgran.kinds.base import SceneKind
+
+    class Plain(SceneKind):
+        name = "plain"
+
+    with pytest.raises(SceneError, match="scene.kind") as err:
+        Plain().recovery_adapter(load_scene(SCENE), None)
+    assert "'plain'" in str(err.value) and "'weibull'" in str(err.value)
 
 
 def _config(out, n=4, **kw):

@@ -53,7 +53,7 @@ def test_every_registered_kind_resolves_to_a_kind_of_its_name():
     for name in known_kinds():
         kind = get_kind(name)
         assert isinstance(kind, SceneKind) and kind.name == name
-    assert recovering_kinds() == ["breakage_matrix", "markov", "psd", "triaxial", "weibull"]
+    assert recovering_kinds() == known_kinds()     # every shipped kind recovers
 
 
 def test_an_unknown_kind_is_refused_with_the_known_ones(tmp_path):

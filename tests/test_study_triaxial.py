@@ -243,3 +243,69 @@ def test_ar1_recovery_runs_end_to_end_on_a_tiny_design():
         post = draws[name]
         assert abs(np.log(post.mean() / truth[name])) < 4 * np.log(post).std() + 0.05
     assert idata.posterior.attrs["simulation_failures_total"] == 0
+
+
+@pytest.fixture(scope="module")
+def joint():
+    scene = load_scene(SCENE.parent / "joint_rockfill.toml")
+    data = load_data(scene)
+    from bayesgran.study import make_adapter
+    return scene, data, make_adapter(scene, data)
+
+
+def test_joint_parameters_add_the_sieve_block_to_the_triaxial_ones(joint):
+    scene, (tests, iso, curves), adapter = joint
+    kappa = [f"kappa_p[{c.sample}]" for c in curves]
+    assert adapter.parameters[-len(kappa) - 2:] == ("lambda_pi", *kappa, "concentration")
+    assert adapter.parameters[:len(scene.kind_spec["free"])] == adapter.spec.free_in_order
+    draws = adapter.draw_prior(np.random.default_rng(0), 4000)
+    log_pi = np.log(draws["lambda_pi"])      # scene: LogNormal(0, 1.5)
+    assert abs(log_pi.mean()) < 0.07 and abs(log_pi.std() - 1.5) < 0.05
+    assert abs(np.log(draws[kappa[0]]).std() - 1.0) < 0.04   # Tong kappa_p default
+
+
+@pytest.mark.slow
+def test_joint_curves_follow_b_lambda_of_the_reference_integrator(joint):
+    """At the generating truth, the simulated curves scatter around the Tong curves of
+    the file's lambda_p_true, computed from W_p of the SciPy Radau reference
+    (data/make_joint_psd.py): the B_lambda channel and the T8.11 link."""
+    from bayesgran.inference.sieve import class_probabilities
+    from bayesgran.psd.models import get_model
+
+    scene, (tests, iso, curves), adapter = joint
+    truth = {**TABLE_8_1, "a": 1.0, "b": 1055.0, "lambda_pi": curves[0].metadata["lambda_p_true"],
+             "concentration": 2000.0}
+    truth.update({n: 0.0 for n in adapter.noise_names})
+    truth.update({f"kappa_p[{c.sample}]": c.metadata["kappa_p_true"] for c in curves})
+    rng = np.random.default_rng(3)
+    sims = [adapter.simulate(truth, rng)[2] for _ in range(300)]
+    arr = adapter.design
+    for i, c in enumerate(curves):
+        sizes = arr.sieve_mm[arr.present[i]]
+        theta = {"lambda_p": np.float64(c.metadata["lambda_p_true"]),
+                 "kappa_p": np.float64(c.metadata["kappa_p_true"])}
+        p = class_probabilities(get_model("tong"), theta, sizes, float(arr.dmax[i]), 1e-3)
+        exact = np.cumsum(p)[:-1]
+        passing = np.array([s[i].passing[:-1] for s in sims])
+        var = exact * (1 - exact) / 1000 * 3000 / 2001
+        ok = var > 1e-7
+        err = np.abs(passing.mean(axis=0) - exact)[ok]
+        assert np.all(err < 4.5 * np.sqrt(var[ok] / len(sims)) + 1e-4), c.sample
+        assert sims[0][i].metadata.get("test") == c.metadata.get("test")
+
+
+@pytest.mark.slow
+@pytest.mark.long
+def test_one_joint_replicate_is_simulated_calibrated_and_written(tmp_path):
+    from bayesgran.study import replicate
+    from bayesgran.study.runner import configure
+
+    scene = load_scene(SCENE.parent / "joint_rockfill.toml")
+    config = configure(scene, load_data(scene), 1, out_dir=tmp_path,
+                       sampler={"draws": 60, "tune": 60, "chains": 2}, sbc_draws=19)
+    facts = replicate.run_replicate(config, 0)
+    assert facts["status"] == "ok", facts["error"]
+    ds = replicate.read_replicate(replicate.replicate_path(tmp_path, 0))
+    assert "lambda_pi" in ds["parameter"].values and np.all(np.isfinite(ds["post_mean"]))
+    with replicate.xr.open_dataset(replicate.replicate_path(tmp_path, 0), group="data") as d:
+        assert d["passing"].shape[0] == len(load_data(scene)[2])

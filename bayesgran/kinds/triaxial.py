@@ -165,7 +165,9 @@ class JointKind(TriaxialKind):
         self._findings(idata, scene, data)
         return idata
 
-    recovery_adapter = SceneKind.recovery_adapter   # no joint simulator yet
+    def recovery_adapter(self, scene, data):
+        from ..study.joint import JointAdapter
+        return JointAdapter.from_scene(scene, data)
 
     def _has_compression_data(self, data) -> bool:
         return bool(data[1])

@@ -93,8 +93,13 @@ class TriaxialAdapter:
         return tuple(names)
 
     @property
-    def parameters(self) -> tuple[str, ...]:
+    def triaxial_parameters(self) -> tuple[str, ...]:
+        """The free constitutive parameters and the noise names."""
         return (*self.spec.free_in_order, *self.noise_names)
+
+    @property
+    def parameters(self) -> tuple[str, ...]:
+        return self.triaxial_parameters
 
     @property
     def units(self) -> dict[str, str]:
@@ -104,29 +109,37 @@ class TriaxialAdapter:
         return dict(self.spec.priors.get(name, CONSTITUTIVE_PRIORS[name]))
 
     def draw_prior(self, rng, size):
-        return {n: draw_prior(self._prior(n), rng, size) for n in self.parameters}
+        return {n: draw_prior(self._prior(n), rng, size) for n in self.triaxial_parameters}
 
-    def _simulate_curves(self, x):
-        """(y, status) of the programme at the free-parameter vector ``x``."""
+    b_lambda = False
+    """Whether the simulation also returns B_lambda (the joint kind's third channel)."""
+
+    def _simulate_curves(self, truth) -> np.ndarray:
+        """The programme's channels ``y`` at ``truth`` (see ``make_forward``); a
+        SimulationError where a test fails."""
         if self._forward is None:
-            import jax
-
+            from .._jax import jax
             from ..inference.triaxial import make_forward, programme
 
-            self._forward = jax.jit(make_forward(programme(self.tests), self.spec))
-        y, status = self._forward(np.asarray(x, dtype=float))
-        return np.asarray(y), np.asarray(status)
-
-    def simulate(self, truth, rng):
-        """Noisy copies of the scene's tests at ``truth`` (same design, new curves):
-        (triaxial tests, isotropic tests, oedometer tests)."""
-        y, status = self._simulate_curves([truth[n] for n in self.spec.free_in_order])
+            self._forward = jax.jit(make_forward(programme(self.tests), self.spec,
+                                                 self.b_lambda))
+        y, status = (np.asarray(a) for a in self._forward(
+            np.array([truth[n] for n in self.spec.free_in_order], dtype=float)))
         bad = [t.name for t, s in zip(self.tests, status) if s != 0]
         if bad or not np.all(np.isfinite(y)):
             raise SimulationError(f"the truth does not simulate: tests {bad} failed "
                                   f"(status {status.tolist()})")
+        return y
+
+    def simulate(self, truth, rng):
+        """Noisy copies of the scene's tests at ``truth`` (same design, new curves):
+        (triaxial tests, isotropic tests, oedometer tests)."""
+        return self._noisy_programme(self._simulate_curves(truth), truth, rng)
+
+    def _noisy_programme(self, y, truth, rng):
+        """(triaxial, isotropic, oedometer tests) with noise, from the channels ``y``."""
         factors = self._test_factors(truth, rng)
-        tests = [self._noisy_test(t, y[:, i, :len(t)], factors[:, i], truth, rng)
+        tests = [self._noisy_test(t, y[:2, i, :len(t)], factors[:, i], truth, rng)
                  for i, t in enumerate(self.tests)]
         iso = [self._noisy_isotropic(t, truth, rng) for t in self.isotropic]
         oed = [self._noisy_oedometer(t, truth, rng) for t in self.oedometer]
