@@ -1,0 +1,17 @@
+"""Settings of the test session.
+
+JAX's persistent compilation cache, in one folder the xdist workers share: the
+triaxial and joint tests build the same programmes in many tests and in both worker
+processes, each time as a new jitted closure, which JAX compiles again (16-75 s per
+programme and derivative); with the cache a repeated compilation is read from disk.
+Measured: the end-to-end triaxial scene test 273 s with an empty cache, 168 s with the
+entries it wrote itself. Results do not change: the cache is keyed by the compiled
+program. It is set here, before any test module imports JAX; a
+``JAX_COMPILATION_CACHE_DIR`` already in the environment is kept.
+"""
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
+                      str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax"))
