@@ -105,18 +105,12 @@ class JointAdapter(TriaxialAdapter):
     def calibrate(self, data, sampler):
         """NUTS from the Laplace start, as ``bayesgran run`` does (without predictions)."""
         from ..inference.joint import build_joint_model
-        from ..inference.triaxial import programme, sample_triaxial, triaxial_start
+        from ..inference.triaxial import programme
 
         tests, iso, curves = data
         prog = programme(tests, iso)
         model, _ = build_joint_model(prog, self.spec, curves, self.psd, self.source)
-        idata = sample_triaxial(model, sampler, self.nuts_sampler,
-                                triaxial_start(prog, self.spec))
-        attrs = idata.sample_stats.attrs
-        idata.posterior.attrs.update(
-            simulation_failures_total=int(attrs["simulation_failures_total"]),
-            simulations_total=int(attrs["simulations_total"]))
-        return idata
+        return self._sample(model, prog, sampler)
 
     def posterior_draws(self, idata):
         post = idata.posterior

@@ -211,11 +211,16 @@ class TriaxialAdapter:
 
     def calibrate(self, data, sampler):
         """NUTS from the Laplace start, as ``bayesgran run`` does (without predictions)."""
-        from ..inference.triaxial import (build_triaxial_model, programme, sample_triaxial,
-                                          triaxial_start)
+        from ..inference.triaxial import build_triaxial_model, programme
 
         prog = programme(*data)
-        model = build_triaxial_model(prog, self.spec, self.source)
+        return self._sample(build_triaxial_model(prog, self.spec, self.source), prog, sampler)
+
+    def _sample(self, model, prog, sampler):
+        """``model`` sampled from the programme's Laplace start, with the run's simulation
+        counts in ``posterior.attrs`` (read by the study)."""
+        from ..inference.triaxial import sample_triaxial, triaxial_start
+
         idata = sample_triaxial(model, sampler, self.nuts_sampler,
                                 triaxial_start(prog, self.spec))
         attrs = idata.sample_stats.attrs
