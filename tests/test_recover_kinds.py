@@ -165,6 +165,18 @@ def test_markov_curves_scatter_around_the_chain_as_the_dirichlet_multinomial(mar
     assert np.allclose(passing.var(axis=0, ddof=1)[ok], var[ok], rtol=0.25)
 
 
+def test_markov_simulations_carry_the_scene_stress_column(markov_scene):
+    from bayesgran.inference.markov import class_data
+
+    scene, curves, _ = markov_scene
+    spec = replace(scene.kind_spec, stress_column="sigma_v_kPa")
+    renamed = [replace(c, metadata={"sigma_v_kPa": c.metadata["stress_kPa"]}) for c in curves]
+    adapter = make_adapter(replace(scene, kind_spec=spec), renamed)
+    truth = {"m": 4.2, "sigma0": 18500.0, "a": 0.5, "b": 1.2, "concentration": 800.0}
+    sims = adapter.simulate(truth, np.random.default_rng(0))
+    assert np.array_equal(class_data(sims, spec)[1], adapter.stresses)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["weibull_silica_sand.toml", "breakage_matrix_ch4.toml",
                                   "markov_silica_sand.toml"])

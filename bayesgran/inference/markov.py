@@ -207,9 +207,11 @@ def calibrate_markov(curves, spec: MarkovSpec, sampler: SamplerSettings = Sample
 
 
 def simulate_compression(class_sizes, stresses, params, initial, concentration=2000.0,
-                         resolution=1e-3, random_seed=None, names=None):
+                         resolution=1e-3, random_seed=None, names=None,
+                         stress_column: str = "stress_kPa"):
     """Synthetic sieve curves after 1D compression at each stress (kPa) from the chain,
-    with Dirichlet-multinomial noise; returns SieveCurves with ``stress_kPa`` metadata."""
+    with Dirichlet-multinomial noise; returns SieveCurves with the stress in the
+    metadata column ``stress_column``."""
     from ..io import sieve_curve
     from .sieve import simulate_passing
 
@@ -222,5 +224,5 @@ def simulate_compression(class_sizes, stresses, params, initial, concentration=2
                                    resolution, rng)
         name = names[i] if names else f"sigma_v={stresses[i]:g}kPa"
         curves[i] = sieve_curve(class_sizes, np.append(passing, 1.0), sample=name,
-                                metadata={"stress_kPa": float(stresses[i])})
+                                metadata={stress_column: float(stresses[i])})
     return curves

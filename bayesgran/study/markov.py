@@ -80,7 +80,7 @@ class MarkovAdapter:
             raise SimulationError(f"the chain gives non-finite class fractions at {truth}")
         return simulate_compression(self.class_sizes, self.stresses, params, self.initial,
                                     truth["concentration"], self.spec.resolution, rng,
-                                    list(self.samples))
+                                    list(self.samples), self.spec.stress_column)
 
     def calibrate(self, data, sampler):
         return calibrate_markov(data, self.spec, sampler, self.source)
