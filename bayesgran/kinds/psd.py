@@ -89,7 +89,6 @@ class PsdKind(SceneKind):
             if table is not None:
                 idata.add_groups(model_comparison=comparison_dataset(table),
                                  warn_on_custom_groups=False)
-                print(table.to_string())
         elif scene.evolution is not None:
             from ..inference.evolution import calibrate_series
             idata = calibrate_series(data, scene.evolution, scene.spec, sampler,
