@@ -9,7 +9,10 @@ Modules: :mod:`~bayesgran.study.adapters` (what a scene kind provides; the proto
 and the PSD adapter), :mod:`~bayesgran.study.replicate` (one replicate and its file),
 :mod:`~bayesgran.study.runner` (the study folder, Dask, resuming),
 :mod:`~bayesgran.study.summary` (``study.nc``), :mod:`~bayesgran.study.sbc`
-(the statistics on arrays). Dask is imported only when replicates run.
+(the statistics on arrays), and one adapter module per scene kind besides the PSD one:
+:mod:`~bayesgran.study.strength` (Weibull), :mod:`~bayesgran.study.matrix`,
+:mod:`~bayesgran.study.markov`, :mod:`~bayesgran.study.triaxial` and
+:mod:`~bayesgran.study.joint`. Dask is imported only when replicates run.
 """
 
 from .adapters import PsdAdapter, RecoveryAdapter, draw_truth, make_adapter
