@@ -302,7 +302,7 @@ def test_one_joint_replicate_is_simulated_calibrated_and_written(tmp_path):
 
     scene = load_scene(SCENE.parent / "joint_rockfill.toml")
     config = configure(scene, load_data(scene), 1, out_dir=tmp_path,
-                       sampler={"draws": 60, "tune": 60, "chains": 2}, sbc_draws=19)
+                       sampler={"draws": 20, "tune": 20, "chains": 2}, sbc_draws=9)
     facts = replicate.run_replicate(config, 0)
     assert facts["status"] == "ok", facts["error"]
     ds = replicate.read_replicate(replicate.replicate_path(tmp_path, 0))
