@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .interp import crossing
 from .models import PSDModel
 
 __all__ = ["INTERPOLATIONS", "PERCENTILES", "grading_indices", "indices_from_sizes",
@@ -53,20 +54,8 @@ def sieve_quantile(size_mm, passing, q, interp: str = "log") -> np.ndarray:
     """
     if interp not in INTERPOLATIONS:
         raise ValueError(f"interp must be one of {INTERPOLATIONS}, got {interp!r}")
-    size_mm, passing = np.asarray(size_mm, float), np.asarray(passing, float)
     q = np.atleast_1d(np.asarray(q, float))
-    out = np.full(q.shape, np.nan)
-    axis = np.log(size_mm) if interp == "log" else size_mm
-    for i, qi in enumerate(q):
-        k = np.searchsorted(passing, qi, side="left")
-        if passing[0] <= qi <= passing[-1]:
-            if k == 0 or passing[k] == qi:
-                out[i] = size_mm[k]
-                continue
-            w = (qi - passing[k - 1]) / (passing[k] - passing[k - 1])
-            x = axis[k - 1] + w * (axis[k] - axis[k - 1])
-            out[i] = np.exp(x) if interp == "log" else x
-    return out
+    return crossing(np.asarray(size_mm, float), np.asarray(passing, float), q, interp)
 
 
 def sieve_indices(size_mm, passing, interp: str = "log") -> dict:

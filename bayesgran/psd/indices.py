@@ -45,6 +45,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+from .interp import crossing, interpolate, interpolate_each
 from .models import MODELS, PSDModel
 
 __all__ = [
@@ -227,36 +228,9 @@ def _out(x):
 
 # ------------------------------------------------------------------- interpolation
 
-def _interp_nodes(tn: np.ndarray, F: np.ndarray, tx: np.ndarray) -> np.ndarray:
-    """F (..., n) given at nodes tn (1-D, increasing) -> values at tx (1-D), linear in t;
-    NaN outside [tn[0], tn[-1]]. Values at a node are returned exactly."""
-    k = np.clip(np.searchsorted(tn, tx, side="right") - 1, 0, tn.size - 2)
-    w = (tx - tn[k]) / (tn[k + 1] - tn[k])
-    Fk, Fk1 = F[..., k], F[..., k + 1]
-    out = np.where(w == 0, Fk, np.where(w == 1, Fk1, Fk + w * (Fk1 - Fk)))
-    return np.where((tx >= tn[0]) & (tx <= tn[-1]), out, np.nan)
-
-
-def _at_rows(t: np.ndarray, P: np.ndarray, tx) -> np.ndarray:
-    """P (..., n) at one ln-size per leading entry (tx broadcasts against P.shape[:-1])."""
-    tx = np.asarray(tx, dtype=float)
-    lead = np.broadcast_shapes(P.shape[:-1], tx.shape)
-    P = np.broadcast_to(P, lead + P.shape[-1:])
-    tx = np.broadcast_to(tx, lead)
-    k = np.clip(np.searchsorted(t, tx, side="right") - 1, 0, t.size - 2)
-    Fk = np.take_along_axis(P, k[..., None], axis=-1)[..., 0]
-    Fk1 = np.take_along_axis(P, k[..., None] + 1, axis=-1)[..., 0]
-    w = (tx - t[k]) / (t[k + 1] - t[k])
-    out = np.where(w == 0, Fk, np.where(w == 1, Fk1, Fk + w * (Fk1 - Fk)))
-    return np.where((tx >= t[0]) & (tx <= t[-1]), out, np.nan)
-
-
 def _value_at(t: np.ndarray, F: np.ndarray, tx: float) -> np.ndarray:
-    k = min(max(int(np.searchsorted(t, tx, side="right")) - 1, 0), t.size - 1)
-    if t[k] == tx:
-        return F[..., k]
-    w = (tx - t[k]) / (t[k + 1] - t[k])
-    return F[..., k] + w * (F[..., k + 1] - F[..., k])
+    """F (..., n) at one point tx inside the nodes t."""
+    return interpolate(t, F, np.array([tx]))[..., 0]
 
 
 def _integral(t: np.ndarray, F: np.ndarray, ta: float, tb: float) -> np.ndarray:
@@ -343,7 +317,7 @@ def passing_from_sieves(size_mm, passing, d, dmax=None) -> np.ndarray:
         if s.size < 2:
             raise ValueError(f"no sieve below dmax = {dmax:g} mm")
     t, ts = np.log(d), np.log(s)
-    out = _interp_nodes(ts, p, t)
+    out = interpolate(ts, p, t)
     below = (t < ts[0])[None, :]
     above = (t > ts[-1])[None, :]
     lead = out.shape[:-1]
@@ -388,7 +362,7 @@ def passing_at(d, P, sizes) -> np.ndarray:
     sizes = np.atleast_1d(np.asarray(sizes, dtype=float))
     if sizes.ndim != 1 or not np.all(np.isfinite(sizes) & (sizes > 0)):
         raise ValueError("sizes must be a 1-D array of finite sizes > 0 mm")
-    return _interp_nodes(np.log(d), P, np.log(sizes))
+    return interpolate(np.log(d), P, np.log(sizes))
 
 
 def quantile_from_grid(d, P, q) -> np.ndarray:
@@ -405,21 +379,7 @@ def quantile_from_grid(d, P, q) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if not np.all((q >= 0) & (q <= 1)):
         raise ValueError(f"q must be passing fractions in [0, 1], got {q}")
-    lead = np.broadcast_shapes(P.shape[:-1], q.shape)
-    P = np.broadcast_to(P, lead + d.shape)
-    q = np.broadcast_to(q, lead)
-    reached = P >= q[..., None]
-    has = reached.any(axis=-1)
-    k = np.argmax(reached, axis=-1)
-    km = np.maximum(k - 1, 0)
-    Pk = np.take_along_axis(P, k[..., None], axis=-1)[..., 0]
-    Pm = np.take_along_axis(P, km[..., None], axis=-1)[..., 0]
-    exact = has & (Pk == q)
-    between = has & ~exact & (k > 0) & np.isfinite(Pm)
-    w = np.where(between, q - np.where(between, Pm, 0.0), 0.0) / np.where(between, Pk - Pm, 1.0)
-    t = np.log(d)
-    size = np.exp(t[km] + w * (t[k] - t[km]))
-    return np.where(exact, d[k], np.where(between, size, np.nan))
+    return crossing(d, P, q)
 
 
 def ultimate_fractal(d, dmax, Du=2.6) -> np.ndarray:
@@ -647,7 +607,7 @@ def bf(d, P, P0, dmin=None):
         tx = t[k]
     else:
         tx = np.log(_positive(dmin, "dmin"))
-    value = _at_rows(t, P, tx)
+    value = interpolate_each(t, P, tx)
     if np.isnan(value).any():
         raise IndexDomainError(f"Bf needs P at the initial dmin ({np.exp(np.max(tx)):g} mm) "
                                "where it is unknown or off the grid")
@@ -660,7 +620,7 @@ def bp10(d, P, P0):
     d, P, P0 = _pair(d, P, P0)
     t = np.log(d)
     d10i = _quantile(d, P0, 0.1, "BP10", "initial")
-    value = _at_rows(t, P, np.log(d10i))
+    value = interpolate_each(t, P, np.log(d10i))
     if np.isnan(value).any():
         raise IndexDomainError("BP10 needs P at the initial d10, where it is unknown")
     return _out(value - 0.1)

@@ -84,6 +84,7 @@ import numpy as np
 
 from ..io import SieveCurve
 from .grading import grading_indices
+from .interp import crossing, interpolate
 from .models import PSDModel, Tong, get_model
 
 __all__ = [
@@ -407,18 +408,15 @@ def _data_scan(size_mm, passing, dmax, f_fixed, y_range) -> dict:
         domain_lo, domain_hi = dmax / y_range[1], dmax / y_range[0]
 
     def passing_at(d):
-        inside = np.interp(np.log(d), log_s, p)
-        return np.where(d > size[-1], 1.0 if full else np.nan, inside)
+        """Passing at d (mm): the finest sieve's below it, 1 (or unknown) above the top."""
+        d = np.asarray(d, dtype=float)
+        inside = interpolate(log_s, p, np.log(np.clip(d, size[0], size[-1])).ravel())
+        return np.where(d > size[-1], 1.0 if full else np.nan, inside.reshape(d.shape))
 
     def size_at(q):
-        """Size (mm) where the interpolated curve first exceeds q; NaN if never."""
-        k = np.searchsorted(p, q, side="right")
-        if k == 0:
-            return size[0]
-        if k == p.size:
-            return np.nan
-        w = (q - p[k - 1]) / (p[k] - p[k - 1])
-        return float(np.exp(log_s[k - 1] + w * (log_s[k] - log_s[k - 1])))
+        """Size (mm) where the interpolated curve first exceeds q (the finest sieve if it
+        does there already); NaN if never."""
+        return size[0] if q < p[0] else float(crossing(size, p, q, last=True))
 
     if f_fixed is None:
         d10, d60 = size_at(0.10), size_at(0.60)
