@@ -31,7 +31,7 @@ from _benchutil import (OUT_DIR, REPO, Clock, coverage_summary, diagnostics,  # 
                         quiet_pymc, run_info, write_json)
 
 from bayesgran.evolution.assembly import VALIDATION_SETTINGS  # noqa: E402
-from bayesgran.evolution.matrix import read_breakage_matrices  # noqa: E402
+from bayesgran.io.matrix import read_breakage_matrices  # noqa: E402
 from bayesgran.inference.sampler import SamplerSettings  # noqa: E402
 from bayesgran.inference.markov import (MarkovSpec, _initial_fractions, calibrate_markov,  # noqa: E402
                                         simulate_compression)

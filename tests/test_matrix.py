@@ -11,8 +11,8 @@ from matplotlib.figure import Figure
 from bayesgran._arviz import az
 from bayesgran.errors import DataError, SceneError
 from bayesgran.evolution.matrix import (ROW_SUM_TOL, BreakageMatrix, breakage_matrix,
-                                        coarse_class_bias, mean_matrix, predict,
-                                        read_breakage_matrices, read_mixtures)
+                                        coarse_class_bias, mean_matrix, predict)
+from bayesgran.io.matrix import read_breakage_matrices, read_mixtures
 from bayesgran.report.matrix_figures import plot_breakage_matrix, plot_mixture_predictions
 from bayesgran.inference.sampler import SamplerSettings
 from bayesgran.inference.matrix import (build_breakage_matrix_model, calibrate_breakage_matrix,

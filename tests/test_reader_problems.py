@@ -11,7 +11,7 @@ import pytest
 
 from bayesgran.io import _table
 from bayesgran.errors import MAX_LISTED, DataError, DataProblems, Problem
-from bayesgran.evolution.matrix import read_breakage_matrices, read_mixtures
+from bayesgran.io.matrix import read_breakage_matrices, read_mixtures
 from bayesgran.io import read_sieve_csv, sieve_curve
 from bayesgran.io.crushing import crushing_tests, read_crushing_csv
 

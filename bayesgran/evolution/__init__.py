@@ -5,9 +5,8 @@ from .assembly import (VALIDATION_SETTINGS, coordination_numbers, coordination_p
                        log_class_survival, log_increment_survival, particle_stress,
                        psd_after_compression)
 from .laws import LAWS, Law, get_law, lambda_initial_uniform
-from .matrix import (ROW_SUM_TOL, BreakageMatrix, MixtureTable, breakage_matrix,
-                     coarse_class_bias, mean_matrix, predict, read_breakage_matrices,
-                     read_mixtures)
+from .matrix import (ROW_SUM_TOL, BreakageMatrix, breakage_matrix, coarse_class_bias,
+                     mean_matrix, predict)
 from .markov import (effective_log_survival, evolve, explicit_population_balance_step,
                      fractal_fragment_distribution, fragment_distribution,
                      population_balance_psd, rate_matrix, step, transition_matrix)
@@ -20,6 +19,6 @@ __all__ = [
     "VALIDATION_SETTINGS", "particle_stress", "coordination_parameters",
     "coordination_numbers", "log_class_survival", "log_increment_survival",
     "psd_after_compression",
-    "BreakageMatrix", "MixtureTable", "ROW_SUM_TOL", "breakage_matrix", "coarse_class_bias",
-    "mean_matrix", "predict", "read_breakage_matrices", "read_mixtures",
+    "BreakageMatrix", "ROW_SUM_TOL", "breakage_matrix", "coarse_class_bias",
+    "mean_matrix", "predict",
 ]

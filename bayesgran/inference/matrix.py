@@ -58,8 +58,9 @@ import numpy as np
 import xarray as xr
 
 from ..errors import DataError, SceneError
-from ..evolution.matrix import (PERCENT_SUM_TOL, BreakageMatrix, MixtureTable, _entry,
-                                breakage_matrix, coarse_class_bias, mean_matrix, predict)
+from ..evolution.matrix import (PERCENT_SUM_TOL, BreakageMatrix, _entry, breakage_matrix,
+                                coarse_class_bias, mean_matrix, predict)
+from ..io.matrix import MixtureTable
 from .sampler import SamplerSettings
 from .priors import make_prior
 
@@ -131,7 +132,7 @@ def mixture_arrays(mixtures, classes: tuple[str, ...]
                    ) -> tuple[tuple[str, ...], np.ndarray, dict[str, np.ndarray]]:
     """Mixture names, inputs f ``(m, n)`` (fractions) and extra constant data.
 
-    ``mixtures`` is a :class:`~bayesgran.evolution.matrix.MixtureTable` (its inputs,
+    ``mixtures`` is a :class:`~bayesgran.io.matrix.MixtureTable` (its inputs,
     published predictions and measured outputs are used), a mapping ``{name: f}`` of
     fractions, or None (no predictions).
     """
@@ -355,7 +356,7 @@ def calibrate_breakage_matrix(replicates, mixtures=None,
         classes; row sums within their ``row_sum_tol`` (they are renormalised).
     mixtures : MixtureTable, mapping ``{name: f}`` or None
         Initial gradings to predict (fractions 0-1 for a mapping). A
-        :class:`~bayesgran.evolution.matrix.MixtureTable` also supplies published
+        :class:`~bayesgran.io.matrix.MixtureTable` also supplies published
         predictions and measured outputs (``MixtureTable.select`` picks tests).
     sampler : SamplerSettings
     concentration : {"shared", "per_row"}

@@ -4,22 +4,23 @@
 - :mod:`.crushing`: single-particle crushing tests;
 - :mod:`.triaxial`: drained and undrained triaxial tests, isotropic compression;
 - :mod:`.oedometer`: 1D (oedometer) compression;
+- :mod:`.matrix`: breakage-matrix and mixture tables;
+- :mod:`.truth`: the truth files of synthetic data;
 - :mod:`._table` and :mod:`._csv`: the plumbing they share (file and workbook
   reading, the header, column and unit handling, the problem log that names file,
   line and column, the cleaning policy);
 - :mod:`.atomic`: the one atomic writer, used for every file bayesgran writes.
-
-The readers of the breakage-matrix and mixture tables are in
-:mod:`bayesgran.evolution.matrix`, next to the matrices they build.
 """
 
 from .crushing import CrushingTests, crushing_tests, read_crushing_csv, write_crushing_csv
+from .matrix import MixtureTable, read_breakage_matrices, read_mixtures
 from .oedometer import OedometerTest, read_oedometer_csv
 from .sieve import (SIEVING_LOSS_PCT, SieveCurve, SieveData, read_sieve_csv, sieve_curve,
                     write_sieve_csv)
 from .triaxial import IsotropicTest, TriaxialTest, read_isotropic_csv, read_triaxial_csv
 
-__all__ = ["CrushingTests", "IsotropicTest", "OedometerTest", "SIEVING_LOSS_PCT",
-           "SieveCurve", "SieveData", "TriaxialTest", "crushing_tests", "read_crushing_csv",
-           "read_isotropic_csv", "read_oedometer_csv", "read_sieve_csv",
-           "read_triaxial_csv", "sieve_curve", "write_crushing_csv", "write_sieve_csv"]
+__all__ = ["CrushingTests", "IsotropicTest", "MixtureTable", "OedometerTest",
+           "SIEVING_LOSS_PCT", "SieveCurve", "SieveData", "TriaxialTest", "crushing_tests",
+           "read_breakage_matrices", "read_crushing_csv", "read_isotropic_csv",
+           "read_mixtures", "read_oedometer_csv", "read_sieve_csv", "read_triaxial_csv",
+           "sieve_curve", "write_crushing_csv", "write_sieve_csv"]

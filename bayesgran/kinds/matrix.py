@@ -26,7 +26,7 @@ class BreakageMatrixKind(SceneKind):
 
     def load_data(self, scene):
         """(the replicate matrices ``[data] replicates``, the mixtures or None)."""
-        from ..evolution.matrix import read_breakage_matrices, read_mixtures
+        from ..io.matrix import read_breakage_matrices, read_mixtures
 
         matrices = read_breakage_matrices(scene.data_path)
         names = scene.replicates or [n for n in matrices if "mean" not in n.lower()]
