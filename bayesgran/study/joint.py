@@ -19,8 +19,7 @@ import numpy as np
 from ..evolution.laws import lambda_after_breakage
 from ..inference.joint_spec import PsdAfterTests
 from ..inference.priors import default_priors, draw_prior
-from ..inference.sieve import SieveArrays, class_probabilities, sieve_arrays, simulate_passing
-from ..io import sieve_curve
+from ..inference.sieve import SieveArrays, sieve_arrays
 from .triaxial import TriaxialAdapter
 
 __all__ = ["JointAdapter"]
@@ -88,19 +87,17 @@ class JointAdapter(TriaxialAdapter):
         return tests, iso, self._sieve_curves(lambda_p, truth, rng)
 
     def _sieve_curves(self, lambda_p, truth, rng) -> list:
-        """One curve per scene curve, on its sieves, with 100 % at its dmax."""
+        """One curve per scene curve, on its sieves, with 100 % at its dmax
+        (:func:`bayesgran.inference.recovery.simulate_curves`, one call per curve: the
+        curves have their own sieves)."""
+        from ..inference.recovery import simulate_curves
+
         cal, arr = self.psd.calibration_spec(), self.design
-        psd = cal.psd_model()
-        out = []
-        for i, (curve, kappa) in enumerate(zip(self.curves, self._kappa_names)):
-            sizes, dmax = arr.sieve_mm[arr.present[i]], float(arr.dmax[i])
-            theta = {"lambda_p": np.float64(lambda_p[i]), "kappa_p": np.float64(truth[kappa])}
-            passing = simulate_passing(class_probabilities(psd, theta, sizes, dmax, cal.floor),
-                                       truth["concentration"], cal.resolution, rng)
-            out.append(sieve_curve(np.append(sizes, dmax), np.append(passing, 1.0),
-                                   sample=curve.sample,
-                                   metadata={**curve.metadata, "dmax_mm": dmax}))
-        return out
+        return [simulate_curves("tong", [{"lambda_p": lambda_p[i], "kappa_p": truth[kappa]}],
+                                arr.sieve_mm[arr.present[i]], float(arr.dmax[i]),
+                                truth["concentration"], cal.resolution, rng, [curve.sample],
+                                [curve.metadata], cal.floor)[0]
+                for i, (curve, kappa) in enumerate(zip(self.curves, self._kappa_names))]
 
     def calibrate(self, data, sampler):
         """NUTS from the Laplace start, as ``bayesgran run`` does (without predictions)."""
