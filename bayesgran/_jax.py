@@ -9,15 +9,17 @@ Compilation cache: compiling a triaxial programme and its Jacobian takes 16-75 s
 again in every process (each run, each recovery replicate, each Dask worker). JAX's
 persistent cache keeps the compiled programs on disk, keyed by the program, the JAX
 version and the backend, so a second run of the same scene reads them back instead.
-The folder (:func:`compilation_cache_dir`) is, in this order: ``$BAYESGRAN_JAX_CACHE``
-(``off`` turns the cache off), ``$JAX_COMPILATION_CACHE_DIR``, or
-``$XDG_CACHE_HOME/bayesgran/jax`` (``~/.cache/bayesgran/jax``). It is used only when it
-can be created and written; otherwise bayesgran compiles as if there were no cache
-(nothing fails). The size is capped at :data:`CACHE_MAX_BYTES`, which also makes JAX
-guard every read and write with a file lock, so concurrent workers sharing the folder
-never read a half-written entry. Programs that compile in under a second are not
-cached (JAX's default). Only share the folder with users you trust: JAX treats its
-entries as trusted code.
+The folder (:func:`compilation_cache_dir`) is ``$BAYESGRAN_JAX_CACHE`` (``off`` turns
+the cache off) or ``$XDG_CACHE_HOME/bayesgran/jax`` (``~/.cache/bayesgran/jax``); where
+neither variable is set and JAX's own ``$JAX_COMPILATION_CACHE_DIR`` is, JAX uses that
+folder as JAX configures it, and bayesgran leaves it alone. bayesgran's folder is used
+only when it can be created and written; otherwise bayesgran compiles as if there were
+no cache (nothing fails). Its size is capped at :data:`CACHE_MAX_BYTES`, which also
+makes JAX guard every read and write with a file lock, so concurrent workers sharing
+the folder never read a half-written entry (a folder JAX filled without the cap lacks
+the access-time files the cap needs, hence a folder of bayesgran's own). Programs that
+compile in under a second are not cached (JAX's default). Only share the folder with
+users you trust: JAX treats its entries as trusted code.
 """
 
 import os
@@ -43,12 +45,13 @@ _OFF = ("", "0", "off", "false", "no", "none")
 
 
 def compilation_cache_dir(environ=os.environ) -> Path | None:
-    """The compilation cache folder bayesgran uses, or None where it is turned off."""
+    """bayesgran's compilation cache folder, or None where it is turned off or JAX's
+    own ``JAX_COMPILATION_CACHE_DIR`` is to be used instead."""
     if CACHE_ENV in environ:
         value = environ[CACHE_ENV].strip()
         return None if value.lower() in _OFF else Path(value).expanduser()
     if environ.get("JAX_COMPILATION_CACHE_DIR"):
-        return Path(environ["JAX_COMPILATION_CACHE_DIR"]).expanduser()
+        return None
     base = environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     return Path(base) / "bayesgran" / "jax"
 
@@ -71,4 +74,4 @@ def enable_compilation_cache(path: Path | None) -> Path | None:
 
 
 CACHE_DIR = enable_compilation_cache(compilation_cache_dir())
-"""The compilation cache folder in use in this process (None: no cache)."""
+"""bayesgran's compilation cache folder in use in this process (None: none)."""

@@ -6,12 +6,12 @@ processes, each time as a new jitted closure, which JAX compiles again (16-75 s 
 programme and derivative); with the cache a repeated compilation is read from disk.
 Measured: the end-to-end triaxial scene test 273 s with an empty cache, 168 s with the
 entries it wrote itself. Results do not change: the cache is keyed by the compiled
-program. It is set here, before any test module imports JAX; a
-``JAX_COMPILATION_CACHE_DIR`` already in the environment is kept.
+program. It is set here (bayesgran._jax reads ``BAYESGRAN_JAX_CACHE``), before any
+test module imports JAX; a ``BAYESGRAN_JAX_CACHE`` already in the environment is kept.
 """
 
 import os
 from pathlib import Path
 
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
-                      str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax"))
+os.environ.setdefault("BAYESGRAN_JAX_CACHE",
+                      str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "bayesgran-jax"))

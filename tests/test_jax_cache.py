@@ -71,5 +71,5 @@ def test_folder_precedence():
                                   "JAX_COMPILATION_CACHE_DIR": "/x"}) is None
     assert compilation_cache_dir({"BAYESGRAN_JAX_CACHE": "/a",
                                   "JAX_COMPILATION_CACHE_DIR": "/x"}) == Path("/a")
-    assert compilation_cache_dir({"JAX_COMPILATION_CACHE_DIR": "/x"}) == Path("/x")
+    assert compilation_cache_dir({"JAX_COMPILATION_CACHE_DIR": "/x"}) is None   # JAX's
     assert compilation_cache_dir({"XDG_CACHE_HOME": "/c"}) == Path("/c/bayesgran/jax")
