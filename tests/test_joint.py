@@ -100,7 +100,7 @@ def test_final_lambda_p_is_the_radau_b_lambda(joint):
 @pytest.mark.slow
 def test_b_lambda_channel_jacobian_matches_finite_differences(joint):
     op, x = joint["op"], joint["x"]
-    y, failed, jac = (np.asarray(a) for a in op.jitted(x))
+    y, failed, jac = (np.asarray(a) for a in op.jacobian.jitted(x))
     assert y.shape[0] == 3 and failed == 0 and np.all(np.isfinite(jac))
     mask = joint["prog"].mask
     assert np.all((y[2][mask] >= 0) & (y[2][mask] < 1))
@@ -109,7 +109,7 @@ def test_b_lambda_channel_jacobian_matches_finite_differences(joint):
         up, down = x.copy(), x.copy()
         up[j] += h
         down[j] -= h
-        fd = (np.asarray(op.jitted(up)[0][2]) - np.asarray(op.jitted(down)[0][2])) / (2 * h)
+        fd = (np.asarray(op.value(up)[0][2]) - np.asarray(op.value(down)[0][2])) / (2 * h)
         scale = np.abs(fd).max()
         assert scale > 0, name       # M, a and b all move B_lambda (a through e_CS0)
         assert np.max(np.abs(jac[2, ..., j] - fd)) < 1e-5 * scale, name

@@ -126,8 +126,9 @@ from .model import (SCALE_FLOOR, build_triaxial_model, centred_effects, channel_
 from .op import ProgrammeOp, failure_counts
 from .predictive import predict_at_points, predict_paths, test_log_density
 from .programme import Programme, programme
-from .sampling import CountingNUTS, laplace_covariance, laplace_start, sample_triaxial
-from .simulator import initial_void_ratios, make_forward, make_simulator
+from ..laplace import laplace_covariance, laplace_start
+from .sampling import CountingNUTS, sample_triaxial
+from .simulator import initial_void_ratios, make_forward, make_simulator, make_value
 from ..triaxial_spec import CORRELATION, NOISE, NUTS_SAMPLERS, TEST_EFFECT, TriaxialSpec
 
 __all__ = ["CORRELATION", "NOISE", "NUTS_SAMPLERS", "SCALE_FLOOR", "TEST_EFFECT",
@@ -136,6 +137,6 @@ __all__ = ["CORRELATION", "NOISE", "NUTS_SAMPLERS", "SCALE_FLOOR", "TEST_EFFECT"
            "centred_effects", "channel_scales", "contraction", "failure_counts",
            "fisher_groups", "identification", "initial_void_ratios", "isotropic_fit",
            "laplace_covariance", "laplace_start", "lcl_reference", "make_forward",
-           "make_simulator", "oedometer_k0", "posterior_mean", "predict_at_points",
+           "make_simulator", "make_value", "oedometer_k0", "posterior_mean", "predict_at_points",
            "predict_paths", "programme", "sample_triaxial", "sampled_as",
            "test_log_density", "triaxial_block", "triaxial_coords", "triaxial_start"]

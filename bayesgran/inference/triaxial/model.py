@@ -83,7 +83,7 @@ def triaxial_block(prog: Programme, spec: TriaxialSpec, source=None, b_lambda: b
     if p_ref is not None:
         theta["N"] = lcl_intercept(theta["lam"], priors["N"], p_ref)
     x = pt.stack([theta[n] for n in free])
-    y, failed, _ = op(x)
+    y, failed = op(x)
     pm.Potential("simulation_failed",
                  pt.switch(pt.gt(failed, 0.0), np.float64(-np.inf), np.float64(0.0)))
     scales = channel_scales(y[:2], mask.astype(np.float64), pt)

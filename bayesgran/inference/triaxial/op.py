@@ -12,7 +12,7 @@ from pytensor.graph.op import Op
 
 from ..triaxial_spec import TriaxialSpec
 from .programme import Programme
-from .simulator import make_simulator
+from .simulator import make_simulator, make_value
 
 
 _COUNTS = {"simulations": 0, "failures": 0}
@@ -25,10 +25,13 @@ def failure_counts() -> dict[str, int]:
 
 
 class ProgrammeOp(Op):
-    """PyTensor Op: free parameters -> (y, failed, J) of :func:`make_simulator`.
+    """PyTensor Op: free parameters -> (y, failed) of :func:`make_value`.
 
-    ``b_lambda``: y has the third channel B_lambda. Pickled (to the chain processes)
-    as its programme and spec, rebuilt on arrival.
+    Its gradient is ``J^T g`` with ``J`` from :class:`ProgrammeJacobianOp`, so a graph
+    that only needs the value (the optimiser's line search, importance weights) runs
+    the forward programme alone (~2 ms on the rockfill programme against ~20 ms with
+    the Jacobian). ``b_lambda``: y has the third channel B_lambda. Pickled (to the
+    chain processes) as its programme and spec, rebuilt on arrival.
     """
 
     __props__ = ("key", "b_lambda")
@@ -36,24 +39,23 @@ class ProgrammeOp(Op):
     def __init__(self, prog: Programme, spec: TriaxialSpec, key: int, b_lambda: bool = False):
         self.prog, self.spec, self.key, self.b_lambda = prog, spec, key, b_lambda
         self.simulate = make_simulator(prog, spec, b_lambda)
-        self.jitted = jax.jit(self.simulate)
+        self.value = jax.jit(make_value(prog, spec, b_lambda))
         self.out_shape = (3 if b_lambda else 2,) + prog.mask.shape
         self.n_free = len(spec.free_in_order)
+        self.jacobian = ProgrammeJacobianOp(self)
 
     def make_node(self, x):
         x = pt.as_tensor_variable(x).astype("float64")
-        outs = [pt.tensor(dtype="float64", shape=self.out_shape), pt.dscalar(),
-                pt.tensor(dtype="float64", shape=self.out_shape + (self.n_free,))]
+        outs = [pt.tensor(dtype="float64", shape=self.out_shape), pt.dscalar()]
         return Apply(self, [x], outs)
 
     def perform(self, node, inputs, output_storage):
-        y, failed, jac = self.jitted(inputs[0])
+        y, failed = self.value(inputs[0])
         failed = float(failed)
         _COUNTS["simulations"] += 1
         _COUNTS["failures"] += int(failed > 0)
         output_storage[0][0] = np.asarray(y)
         output_storage[1][0] = np.asarray(failed)
-        output_storage[2][0] = np.asarray(jac)
 
     def grad(self, inputs, output_grads):
         from pytensor.gradient import DisconnectedType
@@ -61,14 +63,40 @@ class ProgrammeOp(Op):
         g = output_grads[0]
         if isinstance(g.type, DisconnectedType):  # only `failed` is used downstream
             return [pt.zeros_like(inputs[0])]
-        _, _, jac = self(inputs[0])
-        return [pt.tensordot(g, jac, axes=len(self.out_shape))]
+        return [pt.tensordot(g, self.jacobian(inputs[0]), axes=len(self.out_shape))]
 
     def connection_pattern(self, node):
-        return [[True, False, False]]  # y depends on x; failed and J carry no gradient
+        return [[True, False]]  # y depends on x; failed carries no gradient
 
     def __reduce__(self):  # pickled to the chain processes: rebuild from the function
         return (ProgrammeOp, (self.prog, self.spec, self.key, self.b_lambda))
+
+
+class ProgrammeJacobianOp(Op):
+    """PyTensor Op: free parameters -> J = dy/dx of a :class:`ProgrammeOp` (forward mode,
+    :func:`make_simulator`; 0 where a simulation failed or J is not finite)."""
+
+    __props__ = ("key", "b_lambda")
+
+    def __init__(self, value_op: ProgrammeOp):
+        self.value_op, self.key, self.b_lambda = value_op, value_op.key, value_op.b_lambda
+        self.jitted = jax.jit(value_op.simulate)
+
+    def make_node(self, x):
+        x = pt.as_tensor_variable(x).astype("float64")
+        shape = self.value_op.out_shape + (self.value_op.n_free,)
+        return Apply(self, [x], [pt.tensor(dtype="float64", shape=shape)])
+
+    def perform(self, node, inputs, output_storage):
+        output_storage[0][0] = np.asarray(self.jitted(inputs[0])[2])
+
+    def __reduce__(self):
+        op = self.value_op
+        return (_jacobian_op, (op.prog, op.spec, op.key, op.b_lambda))
+
+
+def _jacobian_op(prog, spec, key, b_lambda):
+    return ProgrammeOp(prog, spec, key, b_lambda).jacobian
 
 
 try:  # numpyro (through pm.sample) translates the graph to JAX
@@ -77,11 +105,15 @@ try:  # numpyro (through pm.sample) translates the graph to JAX
     @jax_funcify.register(ProgrammeOp)
     def _programme_op_jax(op, **_):
         def run(x):
-            y, failed, jac = op.simulate(x)
+            y, failed, _ = op.simulate(x)   # differentiable: J^T g in its backward pass
             jax.debug.callback(_count_jax, failed)
-            return y, failed, jac
+            return y, failed
 
         return run
+
+    @jax_funcify.register(ProgrammeJacobianOp)
+    def _jacobian_op_jax(op, **_):
+        return lambda x: op.value_op.simulate(x)[2]
 except ImportError:  # pragma: no cover - PyTensor without its JAX backend
     pass
 

@@ -73,13 +73,35 @@ def make_forward(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
     return forward
 
 
+def _flagged(y, status):
+    """``(y, failed)``: y with non-finite entries set to 0, and the number of tests whose
+    simulation failed (at least 1 where y is not finite; 0 when all is well)."""
+    bad = status != 0
+    ok = ~jnp.any(bad) & jnp.all(jnp.isfinite(y))
+    failed = jnp.where(ok, 0.0, jnp.maximum(jnp.sum(bad), 1).astype(jnp.float64))
+    return jnp.where(jnp.isfinite(y), y, 0.0), failed
+
+
+def make_value(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
+    """The JAX function ``x -> (y, failed)`` (no derivative): ``y`` as in
+    :func:`make_forward` (non-finite entries 0), ``failed`` the number of tests whose
+    simulation failed (float; the likelihood is -inf where it is > 0)."""
+    forward = make_forward(prog, spec, b_lambda)
+
+    def value(x):
+        return _flagged(*forward(x))
+
+    return value
+
+
 def make_simulator(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
     """The JAX function ``x -> (y, failed, J)`` of the free parameters ``x``.
 
-    ``y`` as in :func:`make_forward` (``b_lambda``: the third channel B_lambda);
-    ``failed``: number of tests whose simulation failed (float); ``J`` = dy/dx
-    (channels, tests, points, n_free), 0 where the simulation failed. A
-    ``jax.custom_vjp`` whose backward pass is ``J^T g`` (forward-mode inside).
+    ``y`` and ``failed`` as in :func:`make_value`; ``J`` = dy/dx (channels, tests,
+    points, n_free) by forward mode, 0 where a simulation failed, and where it is not
+    finite (rare; leapfrog with any position-dependent force is still reversible and
+    volume-preserving, so a zeroed gradient costs NUTS efficiency there, not
+    correctness). A ``jax.custom_vjp`` whose backward pass is ``J^T g``.
     """
     forward = make_forward(prog, spec, b_lambda)
 
@@ -89,11 +111,8 @@ def make_simulator(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
 
     def with_jacobian(x):
         jac, (y, status) = jax.jacfwd(outputs, has_aux=True)(x)
-        bad = (status != 0) | ~jnp.all(jnp.isfinite(jac), axis=(0, 2, 3))
-        ok = ~jnp.any(bad) & jnp.all(jnp.isfinite(y))
-        jac = jnp.where(ok, jac, 0.0)
-        y = jnp.where(jnp.isfinite(y), y, 0.0)
-        failed = jnp.where(ok, 0.0, jnp.maximum(jnp.sum(bad), 1).astype(jnp.float64))
+        y, failed = _flagged(y, status)
+        jac = jnp.where((failed == 0) & jnp.isfinite(jac), jac, 0.0)
         return y, failed, jac
 
     @jax.custom_vjp
