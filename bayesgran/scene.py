@@ -32,7 +32,8 @@ an optional model comparison and the output folder::
 
     [sampler]
     method = "nuts"                    # or "smc" (pm.sample_smc; PSD scenes): gradient-free,
-                                       # multimodal posteriors, log marginal likelihood
+                                       # multimodal posteriors, log marginal likelihood;
+                                       # or "laplace" (triaxial scenes: Laplace + PSIS)
     nuts_sampler = "pymc"              # or "numpyro", "blackjax" (JAX NUTS; not with smc)
     draws = 1000                       # per chain (SMC: particles per chain)
     tune = 1000                        # NUTS only
@@ -306,10 +307,18 @@ def _sampler_choice(s: dict, path: Path, kind) -> None:
         if key in s and s[key] not in choices:
             raise SceneError(f"must be one of {list(choices)}, got {s[key]!r}"
                              f"{did_you_mean(s[key], choices)}", path, f"sampler.{key}")
-        if key in s and kind.nuts_from_laplace:
+    if kind.nuts_from_laplace:
+        if "nuts_sampler" in s:
             raise SceneError("a triaxial scene samples with NUTS from its Laplace start; "
                              "choose the implementation with [triaxial] nuts_sampler", path,
-                             f"sampler.{key}")
+                             "sampler.nuts_sampler")
+        if s.get("method", "nuts") not in ("nuts", "laplace"):
+            raise SceneError("a triaxial scene samples with method = \"nuts\" (from its "
+                             "Laplace start) or \"laplace\" (Laplace + PSIS, NUTS where "
+                             "Pareto k > 0.7)", path, "sampler.method")
+    elif s.get("method") == "laplace":
+        raise SceneError(f"method = \"laplace\" runs triaxial scenes; a '{kind.name}' scene "
+                         "is sampled with \"nuts\" or \"smc\"", path, "sampler.method")
     if s.get("method") == "smc":
         if not kind.smc:
             raise SceneError(f"SMC runs PSD scenes; a '{kind.name}' scene is sampled with NUTS "

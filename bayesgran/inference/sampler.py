@@ -14,9 +14,12 @@ from ..interrupt import stop_sampling
 
 __all__ = ["SAMPLING_METHODS", "NUTS_SAMPLERS", "SamplerSettings", "smc_sample_stats"]
 
-SAMPLING_METHODS = ("nuts", "smc")
-"""``SamplerSettings.method``: NUTS (default) or sequential Monte Carlo (``pm.sample_smc``:
-gradient-free, copes with multimodal posteriors, estimates the log marginal likelihood)."""
+SAMPLING_METHODS = ("nuts", "smc", "laplace")
+"""``SamplerSettings.method``: NUTS (default), sequential Monte Carlo (``pm.sample_smc``:
+gradient-free, copes with multimodal posteriors, estimates the log marginal likelihood),
+or, for triaxial scenes only, the Laplace approximation corrected by PSIS
+(:func:`~bayesgran.inference.laplace.laplace_psis`, run by
+:func:`~bayesgran.inference.triaxial.sample_triaxial`)."""
 NUTS_SAMPLERS = ("pymc", "numpyro", "blackjax")
 """``SamplerSettings.nuts_sampler``: PyMC's NUTS (default) or a JAX NUTS (the PyTensor
 graph translated to JAX; needs ``pip install -e ".[constitutive]"``)."""
@@ -68,6 +71,9 @@ class SamplerSettings:
         if self.nuts_sampler not in NUTS_SAMPLERS:
             raise ValueError(f"nuts_sampler must be one of {NUTS_SAMPLERS}, "
                              f"got {self.nuts_sampler!r}")
+        if self.method == "laplace":
+            raise ValueError("method 'laplace' runs triaxial models (inference.triaxial."
+                             "sample_triaxial); sample this one with 'nuts' or 'smc'")
         if self.method == "smc":
             return self._smc(model)
         return self._nuts(model)

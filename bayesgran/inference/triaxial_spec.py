@@ -16,6 +16,11 @@ from .residuals import RESIDUAL_MODELS
 __all__ = ["CORRELATION", "NOISE", "NOISE_PARAMETERS", "NUTS_SAMPLERS", "RESIDUAL_MODELS",
            "TEST_EFFECT", "TriaxialSpec"]
 
+TRIAXIAL_METHODS = ("nuts", "laplace")
+"""``[sampler] method`` choices of a triaxial scene: NUTS from the Laplace start
+(default), or the Laplace approximation corrected by Pareto-smoothed importance
+sampling, with NUTS where its Pareto k exceeds 0.7
+(:func:`~bayesgran.inference.laplace.laplace_psis`)."""
 NUTS_SAMPLERS = ("pymc", "numpyro")
 """``[triaxial] nuts_sampler`` choices: PyMC's NUTS (default; failures counted per draw)
 or numpyro's, run through ``pm.sample(nuts_sampler="numpyro")``. blackjax is not

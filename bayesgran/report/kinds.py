@@ -114,6 +114,20 @@ def _traces(idata, params, out_dir: Path) -> str:
         "chain; right: the draws in order.</p>")
 
 
+def _sampler_health(stats) -> str:
+    """Divergences of a NUTS result, or the Pareto k of a Laplace + PSIS one (HTML)."""
+    if "diverging" in stats:
+        divergences = int(stats["diverging"].sum())
+        return (f"Divergences: <b>{divergences}</b>"
+                + (" (raise target_accept)" if divergences else "") + ".")
+    k, ess = stats.attrs.get("pareto_k"), stats.attrs.get("importance_ess")
+    if k is not None:
+        return (f"Laplace + PSIS: Pareto k <b>{float(k):.2f}</b> (trusted up to 0.7), "
+                f"importance-sampling ESS <b>{float(ess):.0f}</b>; the draws are "
+                "independent (r_hat compares arbitrary splits of them).")
+    return "Divergences: unknown (no sample_stats.diverging)."
+
+
 def build_kind_report(idata, out_dir, title: str | None, params: list[str],
                       figures: list[tuple[str, str]]) -> Path:
     """Write ``out_dir/report.html`` (+ figures/) of a non-PSD result: the summary and
@@ -125,10 +139,8 @@ def build_kind_report(idata, out_dir, title: str | None, params: list[str],
     summary = az.summary(idata, var_names=params, hdi_prob=0.9)
     flagged = summary[(summary["r_hat"] > RHAT_MAX) | (summary["ess_bulk"] < ESS_MIN)]
     figures.append(("Traces", _traces(idata, params, out_dir)))
-    divergences = int(idata.sample_stats["diverging"].sum())
     parts = [f"<h1>{html.escape(title or kind)}</h1>", status_banner(idata),
-             f"<p>Scene kind: <b>{kind}</b>. Divergences: <b>{divergences}</b>"
-             + (" (raise target_accept)" if divergences else "") + ". "
+             f"<p>Scene kind: <b>{kind}</b>. {_sampler_health(idata.sample_stats)} "
              + (f"<b>{len(flagged)} quantities have r_hat &gt; {RHAT_MAX} or ess_bulk &lt; "
                 f"{ESS_MIN}.</b>"
                 if len(flagged) else "r_hat and ess_bulk all OK.") + "</p>",

@@ -377,7 +377,9 @@ def run_facts(idata) -> dict[str, object]:
     if params:
         ess = float(min(float(az.ess(post[params], method="bulk")[n]) for n in params))
     return {
-        "sampler": f"{sattrs.get('nuts_sampler', attrs.get('inference_library', '?'))} NUTS",
+        "sampler": sattrs.get("method") or (
+            f"{sattrs.get('nuts_sampler', attrs.get('inference_library', '?'))} NUTS"),
+        "pareto_k": sattrs.get("pareto_k"),
         "chains": int(post.sizes["chain"]), "draws": int(post.sizes["draw"]),
         "tune": sattrs.get("tuning_steps", attrs.get("tuning_steps")),
         "run_seconds": attrs.get("run_seconds"),
@@ -442,7 +444,9 @@ def run_section(idata, prog: Programme) -> str:
         ("wall time of the run", _seconds(f["run_seconds"])
          + (f"; sampling {_seconds(f['sampling_time'])}" if f["sampling_time"] is not None
             else "")),
-        ("divergences", _fmt(f["divergences"])),
+        (("divergences", _fmt(f["divergences"])) if f["pareto_k"] is None else
+         ("Pareto k of the importance weights (trusted up to 0.7)",
+          _fmt(float(f["pareto_k"])))),
         ("simulations, failed", f"{_fmt(f['simulations'])}, {_fmt(f['simulation_failures'])}"),
         ("start: posterior mode by L-BFGS-B, Laplace covariance",
          f"{_fmt(f['map_evaluations'])} evaluations"

@@ -272,7 +272,8 @@ def run_replicate(config: StudyConfig, index: int) -> dict:
             idata = adapter.calibrate(data, sampler)
             _check_complete(idata, sampler, index)
             stats = _posterior_summary(adapter, idata, config.sbc_draws)
-        facts["divergences"] = int(idata.sample_stats["diverging"].sum())
+        if "diverging" in idata.sample_stats:      # (a Laplace + PSIS result has none)
+            facts["divergences"] = int(idata.sample_stats["diverging"].sum())
         facts["simulation_failures"] = int(
             idata.posterior.attrs.get("simulation_failures_total", 0))
         simulations = idata.posterior.attrs.get("simulations_total")

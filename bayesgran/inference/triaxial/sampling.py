@@ -10,9 +10,10 @@ from ..._jax import jnp
 import numpy as np
 import pymc as pm
 
-from ...errors import SceneError, SimulationError
+from ...errors import SceneError
 from ...interrupt import stop_sampling
-from ..triaxial_spec import NUTS_SAMPLERS
+from ..triaxial_spec import NUTS_SAMPLERS, TRIAXIAL_METHODS
+from ..laplace import PARETO_K_MAX, laplace_psis, laplace_start
 from .op import failure_counts
 
 
@@ -33,153 +34,28 @@ class CountingNUTS(pm.NUTS):
         return q, stats
 
 
-def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: int = 4,
-                  start_values: Mapping[str, float] | None = None):
-    """Start at the posterior mode with its Laplace covariance (unconstrained space).
-
-    The posterior of a programme has many local modes (most with a large noise sd
-    absorbing a poor fit: on the rockfill programme 3 of 12 L-BFGS runs from jittered
-    starts reached the mode at the truth, the others stopped 300-2000 logp units
-    below it; on Cambria sand 16 scouts all missed it, by 390 logp units, and 64
-    found it once). So: 25 L-BFGS-B iterations from each of ``n_starts`` points (the
-    model's initial point, with ``start_values`` such as :func:`isotropic_fit`, and
-    jittered ones, uniform +-1 in the unconstrained space, the first half keeping the
-    start values;
-    skipping those whose simulation fails), the best ``n_refine`` continued to
-    convergence and the best optimum kept (``map_logps`` in the returned info, so a
-    report can show how far apart the optima were); then the Hessian by central
-    differences of the exact gradient (the simulator has no second derivative). Returns the
-    initial point of each chain (the mode plus one draw of N(0, cov) each), the mode
-    and the covariance (the mass matrix NUTS starts from), and the evaluations used.
-    """
-    from pymc.blocking import DictToArrayBijection, RaveledVars
-    from scipy.optimize import minimize
-
-    names = [v.name for v in model.value_vars]
-    ip = model.initial_point(random_seed=seed)
-    # start values (e.g. isotropic_fit) replace the default initial point; not
-    # model.set_initval, which PyMC's log-likelihood computation refuses afterwards
-    kept = []
-    for name, value in (start_values or {}).items():
-        rv = model[name]
-        tr = model.rvs_to_transforms[rv]
-        vname = model.rvs_to_values[rv].name
-        ip[vname] = np.asarray(tr.forward(np.asarray(value), *rv.owner.inputs).eval()
-                               if tr is not None else value, dtype=float)
-        kept.append(vname)
-    x0 = DictToArrayBijection.map({n: ip[n] for n in names})
-    logp, dlogp = model.compile_logp(), model.compile_dlogp()
-
-    def point(x):
-        return DictToArrayBijection.rmap(RaveledVars(x, x0.point_map_info))
-
-    def objective(x):
-        value = float(logp(point(x)))
-        if not np.isfinite(value):
-            return 1e300, np.zeros_like(x)
-        return -value, -np.asarray(dlogp(point(x)), dtype=float)
-
-    rng = np.random.default_rng(seed)
-    starts, tries = [], 0
-    # jitter: the first half of the scouts keep the start values
-    keep = np.zeros(x0.data.size, bool)
-    for vname in kept:
-        keep[_slice(x0, vname)] = True
-    while len(starts) < n_starts and tries < 200:  # the initial point, then jittered ones
-        jitter = rng.uniform(-1.0, 1.0, x0.data.size) if tries else 0.0
-        if tries and len(starts) < n_starts // 2:
-            jitter = np.where(keep, 0.0, jitter)
-        x = x0.data + jitter
-        tries += 1
-        if objective(x)[0] < 1e300:
-            starts.append(x)
-    if not starts:
-        raise SimulationError(f"every simulation failed at {tries} starting points (the "
-                              "model initial point and jittered ones): check the priors "
-                              "against the tests (e.g. N, lam and e_init)")
-    scouts = [minimize(objective, x, jac=True, method="L-BFGS-B", options={"maxiter": 25})
-              for x in starts]
-    best = sorted(scouts, key=lambda r: r.fun)[:n_refine]
-    runs = [minimize(objective, r.x, jac=True, method="L-BFGS-B", options={"maxiter": 2000})
-            for r in best]
-    res = min(runs, key=lambda r: r.fun)
-    mode = res.x
-    h = 1e-5 * np.maximum(1.0, np.abs(mode))
-    hess = np.empty((mode.size, mode.size))
-    for i in range(mode.size):
-        e = np.zeros_like(mode)
-        e[i] = h[i]
-        hess[i] = (objective(mode + e)[1] - objective(mode - e)[1]) / (2 * h[i])
-    cov, chol = laplace_covariance(hess)
-    chains_start = []
-    for _ in range(chains):  # a draw of the Laplace approximation with a finite logp
-        for _ in range(50):
-            x = mode + chol @ rng.standard_normal(mode.size)
-            if objective(x)[0] < 1e300:
-                break
-        else:
-            x = mode
-        chains_start.append(point(x))
-    return chains_start, mode, cov, {
-        "map_evaluations": int(sum(r.nfev for r in scouts + runs)), "map_starts": len(starts),
-        "map_converged": int(_converged(runs, res)),
-        "map_logp_spread": float(max(r.fun for r in runs) - res.fun),
-        "map_logps": [float(-r.fun) for r in runs],
-        "hessian_evaluations": 2 * mode.size}
-
-
-def _converged(runs, best) -> bool:
-    """The best optimum converged, or another run converged to the same value (1e-8
-    relative): the noise scale (a max over points) is piecewise smooth, and L-BFGS-B can
-    end on a failed line search at a kink of the optimum another run converged to."""
-    tol = 1e-8 * max(1.0, abs(best.fun))
-    return bool(best.success) or any(r.success and r.fun - best.fun <= tol for r in runs)
-
-
-def laplace_covariance(hess, max_curvature: float = 1e10):
-    """Covariance of the Laplace approximation and a square root of it.
-
-    ``hess`` is the (finite-difference, so not exactly symmetric) Hessian of -logp in
-    the unconstrained space. Its eigenvalues are clipped to ``[1, max_curvature]``: a
-    flat or non-convex direction (a MAP that is not a clean optimum) gets unit variance,
-    which the mass-matrix adaptation then corrects; a curvature above ``max_curvature``
-    (sd < 1e-5) gets that one, so the covariance stays positive definite in float64
-    (a rockfill recovery replicate gave one for which Cholesky failed). Non-finite
-    entries count as 0 (no curvature known). Returns ``(cov, chol)`` with
-    ``chol @ chol.T == cov``.
-    """
-    hess = np.where(np.isfinite(hess), hess, 0.0)
-    w, v = np.linalg.eigh(0.5 * (hess + hess.T))
-    w = np.clip(w, 1.0, max_curvature)
-    cov = (v / w) @ v.T
-    return 0.5 * (cov + cov.T), v / np.sqrt(w)
-
-
-def _slice(raveled, name: str) -> slice:
-    start = 0
-    for info in raveled.point_map_info:
-        size = int(np.prod(info[1], dtype=int))
-        if info[0] == name:
-            return slice(start, start + size)
-        start += size
-    raise KeyError(name)
-
-
 def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
-                    start_values: Mapping[str, float] | None = None):
+                    start_values: Mapping[str, float] | None = None,
+                    chain_method: str = "sequential"):
     """Sample ``model`` with :class:`~bayesgran.inference.sampler.SamplerSettings`.
 
+    ``sampler.method`` (:data:`~bayesgran.inference.triaxial_spec.TRIAXIAL_METHODS`):
+    ``"nuts"``, or ``"laplace"``: :func:`~bayesgran.inference.laplace.laplace_psis`
+    from the same start, and NUTS only where its Pareto k exceeds 0.7
+    (``sample_stats.attrs["method"]`` says which ran, with ``pareto_k``).
     Both samplers start from :func:`laplace_start` with a dense mass matrix: the
     parameters of this model are strongly correlated (e.g. N and lam, H0 and G0), and
     a diagonal mass matrix needs trajectories of 256 leapfrog steps or more (measured
     on the rockfill programme), against ~2^3-2^4 with the dense one. PyMC: the dense
     matrix keeps adapting during tuning; numpyro: the Laplace covariance kept fixed
-    (see ``_numpyro_kwargs``).
+    (see ``_numpyro_kwargs``); its ``chain_method``: ``"sequential"`` (one chain after
+    the other) or ``"vectorized"`` (all chains in one vmapped JAX call).
     Returns InferenceData with the pointwise log-likelihood and the simulation
     counts: per kept draw in ``sample_stats`` (``"pymc"`` only) and, for every
     sampler, ``simulations_total`` / ``simulation_failures_total`` in
     ``sample_stats.attrs`` (the Laplace start, tuning and draws of every chain).
     """
+    import time
     import warnings
 
     from pymc.step_methods.hmc.quadpotential import QuadPotentialFullAdapt
@@ -193,11 +69,24 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
     common = {"draws": sampler.draws, "tune": sampler.tune, "chains": sampler.chains,
               "random_seed": sampler.random_seed, "progressbar": sampler.progressbar,
               "idata_kwargs": {"log_likelihood": True}}
+    if sampler.method not in TRIAXIAL_METHODS:
+        raise SceneError(f"[sampler] method must be one of {TRIAXIAL_METHODS} for a "
+                         f"triaxial scene, got {sampler.method!r}", key="sampler.method")
     before = failure_counts()
     with model:
-        starts, mode, cov, start_info = laplace_start(model, sampler.chains,
-                                                      sampler.random_seed,
-                                                      start_values=start_values)
+        clock = time.perf_counter()
+        laplace = laplace_start(model, sampler.chains, sampler.random_seed,
+                                start_values=start_values)
+        starts, mode, cov, start_info = laplace
+        start_info["start_seconds"] = round(time.perf_counter() - clock, 2)
+        method = f"nuts ({nuts_sampler})"
+        if sampler.method == "laplace":
+            idata, start_info = laplace_psis(model, sampler, laplace=laplace)
+            if idata is not None:
+                _record(idata, "laplace + psis", "", start_info, before)
+                return idata
+            method = (f"nuts ({nuts_sampler}): the Laplace approximation's Pareto k "
+                      f"{start_info['pareto_k']:.2f} > {PARETO_K_MAX}")
         if nuts_sampler == "pymc":
             with warnings.catch_warnings():   # "QuadPotentialFullAdapt is experimental"
                 warnings.simplefilter("ignore", UserWarning)
@@ -212,25 +101,35 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
             idata = _drop_warmup(idata)
         else:
             idata = pm.sample(nuts_sampler=nuts_sampler,
-                              nuts_sampler_kwargs=_numpyro_kwargs(cov),
+                              nuts_sampler_kwargs=_numpyro_kwargs(cov, chain_method),
                               target_accept=sampler.target_accept, initvals=starts,
                               **common)
-    after = failure_counts()
     # the start runs in this process; PyMC's chains in processes of their own when
     # there is more than one core for them (counted per draw), else in this one, like
     # the JAX samplers'
-    counted = {"simulations": after["simulations"] - before["simulations"],
-               "simulation_failures": after["failures"] - before["failures"]}
-    if nuts_sampler == "pymc" and min(sampler.cores, sampler.chains) > 1:
-        counted = {k: counted[k] + chains_total[k] for k in counted}
-    idata.sample_stats.attrs.update(
-        nuts_sampler=nuts_sampler, **start_info,
-        simulations_total=counted["simulations"],
-        simulation_failures_total=counted["simulation_failures"])
+    chains_counted = (chains_total if nuts_sampler == "pymc" and
+                      min(sampler.cores, sampler.chains) > 1 else None)
+    _record(idata, method, nuts_sampler, start_info, before, chains_counted)
     return idata
 
 
-def _numpyro_kwargs(cov):
+def _record(idata, method: str, nuts_sampler: str, info, before,
+            chains_total=None) -> None:
+    """The method (and NUTS implementation, "" for none), the start's information and
+    the simulations of the run (this process's since ``before``, plus the chain
+    processes' ``chains_total``) in ``sample_stats.attrs``."""
+    after = failure_counts()
+    counted = {"simulations": after["simulations"] - before["simulations"],
+               "simulation_failures": after["failures"] - before["failures"]}
+    if chains_total is not None:
+        counted = {k: counted[k] + chains_total[k] for k in counted}
+    idata.sample_stats.attrs.update(
+        method=method, nuts_sampler=nuts_sampler, **info,
+        simulations_total=counted["simulations"],
+        simulation_failures_total=counted["simulation_failures"])
+
+
+def _numpyro_kwargs(cov, chain_method: str = "sequential"):
     """numpyro settings: the Laplace ``cov`` as a fixed dense mass matrix (only the step
     size is tuned), and the chains start exactly at their Laplace draws.
 
@@ -248,9 +147,13 @@ def _numpyro_kwargs(cov):
       878 s on 2 cores (its adaptation keeps the Laplace matrix as a prior of
       weight 10).
 
-    The chains run one after the other (one compilation, no extra devices).
+    ``chain_method``: ``"sequential"`` runs the chains one after the other (one
+    compilation, no extra devices), ``"vectorized"`` all of them in one vmapped call.
     """
-    return {"chain_method": "sequential", "jitter": False,
+    if chain_method not in ("sequential", "vectorized"):
+        raise ValueError("chain_method must be 'sequential' or 'vectorized', got "
+                         f"{chain_method!r}")
+    return {"chain_method": chain_method, "jitter": False,
             "nuts_kwargs": {"dense_mass": True, "inverse_mass_matrix": jnp.asarray(cov),
                             "adapt_mass_matrix": False}}
 
