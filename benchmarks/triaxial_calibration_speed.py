@@ -1,7 +1,7 @@
 """Calibration speed of the shipped rockfill scene, by method, measured in one run (issue 17).
 
     python benchmarks/triaxial_calibration_speed.py [--methods pymc laplace ...]
-        [--draws 600 --tune 600]
+        [--draws 600 --tune 600] [--caches cold warm]
 
 The scene ``models/rockfill_triaxial.toml`` (8 triaxial tests + 1 isotropic test, 9
 free parameters, table 8.1 truth) is calibrated by each method in a fresh process of
@@ -134,6 +134,8 @@ def main(argv=None):
     ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
     ap.add_argument("--draws", type=int, default=600)
     ap.add_argument("--tune", type=int, default=600)
+    ap.add_argument("--caches", nargs="+", default=["cold", "warm"], choices=["cold", "warm"],
+                    help="which runs of each method: with an empty cache, with a filled one")
     ap.add_argument("--one", choices=list(METHODS), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.one:
@@ -144,6 +146,10 @@ def main(argv=None):
         for name in args.methods:
             cache = Path(tmp) / name
             for label in ("cold", "warm"):      # an empty cache, then the one it filled
+                if label not in args.caches:
+                    if label == "cold":         # fill the cache for the warm run
+                        _run(name, 20, 20, cache)
+                    continue
                 row = _run(name, args.draws, args.tune, cache)
                 rows.append({**row, "cache": label})
                 print(json.dumps(rows[-1]), flush=True)
