@@ -13,6 +13,7 @@ tails and the caller falls back to NUTS.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping
 
 import numpy as np
@@ -187,8 +188,6 @@ def laplace_psis(model, sampler, start_values: Mapping[str, float] | None = None
     from pymc.blocking import DictToArrayBijection, RaveledVars
 
     from .._arviz import az
-
-    import time
 
     if laplace is None:
         laplace = laplace_start(model, sampler.chains, sampler.random_seed,
