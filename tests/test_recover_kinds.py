@@ -187,6 +187,7 @@ def test_one_replicate_of_each_kind_is_simulated_calibrated_and_written(tmp_path
     facts = replicate.run_replicate(config, 0)
     assert facts["status"] == "ok", facts["error"]
     ds = replicate.read_replicate(replicate.replicate_path(tmp_path, 0))
+    assert ds.attrs["method"] == "nuts (pymc)"             # which sampler ran
     adapter = replicate.study_scene(config)[1]
     assert list(ds["parameter"].values) == list(adapter.parameters)
     assert np.all(np.isfinite(ds["post_mean"])) and np.all(np.isfinite(ds["truth"]))

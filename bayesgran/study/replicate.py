@@ -220,7 +220,8 @@ def _replicate_dataset(config, index, adapter, truth, stats, facts) -> xr.Datase
     ds.attrs.update({"result_kind": "recovery_replicate", "replicate": index,
                      "base_seed": config.base_seed, "spawn_key": f"0,{index}",
                      "status": facts["status"], "error": facts["error"],
-                     "scene_file": config.scene_path})
+                     "scene_file": config.scene_path,
+                     **{k: facts[k] for k in ("method", "pareto_k") if k in facts}})
     return ds
 
 
@@ -274,6 +275,10 @@ def run_replicate(config: StudyConfig, index: int) -> dict:
             stats = _posterior_summary(adapter, idata, config.sbc_draws)
         if "diverging" in idata.sample_stats:      # (a Laplace + PSIS result has none)
             facts["divergences"] = int(idata.sample_stats["diverging"].sum())
+        sampled = idata.sample_stats.attrs
+        facts["method"] = str(sampled.get("method", sampled.get("sampler", "")))
+        if "pareto_k" in sampled:
+            facts["pareto_k"] = float(sampled["pareto_k"])
         facts["simulation_failures"] = int(
             idata.posterior.attrs.get("simulation_failures_total", 0))
         simulations = idata.posterior.attrs.get("simulations_total")
