@@ -230,8 +230,12 @@ SAMPLER = [
      "sampler.nuts_sampler", "a NUTS setting"),
     ("smc on a weibull scene", WEIBULL + '[sampler]\nmethod = "smc"\n', "sampler.method",
      "SMC runs PSD scenes"),
-    ("triaxial sampler.method", TRIAXIAL + '[sampler]\nmethod = "nuts"\n', "sampler.method",
-     "[triaxial] nuts_sampler"),
+    ("triaxial smc", TRIAXIAL + '[sampler]\nmethod = "smc"\n', "sampler.method",
+     'method = "nuts" (from its Laplace start) or "laplace"'),
+    ("triaxial sampler.nuts_sampler", TRIAXIAL + '[sampler]\nnuts_sampler = "numpyro"\n',
+     "sampler.nuts_sampler", "[triaxial] nuts_sampler"),
+    ("laplace on a psd scene", PSD + '[sampler]\nmethod = "laplace"\n', "sampler.method",
+     'method = "laplace" runs triaxial scenes'),
     ("unknown nuts sampler", PSD + '[sampler]\nnuts_sampler = "nutpie"\n',
      "sampler.nuts_sampler", "must be one of ['pymc', 'numpyro', 'blackjax']"),
 ]
@@ -250,6 +254,8 @@ def test_sampler_choice_is_read(tmp_path):
     jax = load_scene(write_scene(tmp_path, PSD + '[sampler]\nnuts_sampler = "numpyro"\n')).sampler
     assert (jax.method, jax.nuts_sampler) == ("nuts", "numpyro")
     assert load_scene(write_scene(tmp_path, PSD)).sampler.method == "nuts"
+    laplace = TRIAXIAL + '[sampler]\nmethod = "laplace"\n'
+    assert load_scene(write_scene(tmp_path, laplace)).sampler.method == "laplace"
 
 
 def test_jax_sampler_not_installed(tmp_path, monkeypatch):
