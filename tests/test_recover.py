@@ -158,6 +158,50 @@ def test_psd_adapter_simulates_on_the_scene_sieves(tmp_path):
         assert np.allclose(passing.var(axis=0, ddof=1), var, rtol=0.3)
 
 
+@pytest.mark.slow
+def test_psd_adapter_calibrates_every_replicate_with_one_compiled_model(tmp_path):
+    """For successive data sets of one design (the second through pm.set_data), the
+    adapter's compiled log density and gradient are those of the model calibrate()
+    builds for that data set, and so is its posterior; other designs are refused."""
+    from pymc.blocking import DictToArrayBijection
+
+    from bayesgran.inference.calibrate import build_model, calibrate
+    from bayesgran.inference.sampler import SamplerSettings
+
+    scene, curves = _scene(tmp_path, 'samples = ["VS=5MPa", "VS=20MPa"]\n'
+                           '[model]\nshared = ["kappa_p"]\n')
+    adapter = make_adapter(scene, curves)
+    settings = SamplerSettings(draws=200, tune=200, chains=2, cores=1, random_seed=9,
+                               progressbar=False)
+    rng = np.random.default_rng(3)
+    compiled = []
+    for _ in range(2):
+        data = adapter.simulate(draw_truth(adapter, rng, {}), rng)
+        ours = adapter.calibrate(data, settings)
+        nuts = adapter._compiled["nuts"]
+        model, _ = build_model(data, scene.spec)
+        fresh = model.logp_dlogp_function(ravel_inputs=True)
+        start = DictToArrayBijection.map(model.initial_point()).data
+        for q in start + rng.normal(0.0, 0.3, (5, start.size)):
+            (lp, grad), (lp_ref, grad_ref) = (f([q], extra_vars={})
+                                              for f in (nuts._logp_dlogp, fresh))
+            assert lp == pytest.approx(lp_ref, rel=1e-12)
+            np.testing.assert_allclose(grad, grad_ref, rtol=1e-10, atol=1e-12)
+        ref = calibrate(data, scene.spec, settings).posterior
+        for name in ("lambda_p", "kappa_p", "concentration"):
+            # the same seeds and start, but round-off apart the chains part after a few
+            # hundred steps: the means agree within Monte Carlo error
+            mine, theirs = ours.posterior[name], ref[name]
+            diff = abs(mine.mean(("chain", "draw")) - theirs.mean(("chain", "draw")))
+            mc_sd = theirs.std(("chain", "draw")) * np.sqrt(
+                1 / az.ess(ours.posterior)[name] + 1 / az.ess(ref)[name])
+            assert np.all(diff < 4 * mc_sd), name
+        compiled.append(nuts)
+    assert compiled[0] is compiled[1]
+    with pytest.raises(ValueError, match="not on the sieves and dmax"):
+        adapter.calibrate(data[:1], settings)
+
+
 def test_truths_are_prior_draws_with_the_fixed_ones_replaced(tmp_path):
     scene, curves = _scene(tmp_path, 'samples = ["VS=20MPa"]\n')
     adapter = make_adapter(scene, curves)
@@ -285,7 +329,8 @@ class _Stub(PsdAdapter):
 def _stub(monkeypatch, config, **kw):
     """Replicates of ``config`` run with a :class:`_Stub` of its PSD adapter."""
     scene, adapter = replicate.study_scene(config)
-    fake = _Stub(**{f.name: getattr(adapter, f.name) for f in fields(PsdAdapter)}, **kw)
+    fake = _Stub(**{f.name: getattr(adapter, f.name) for f in fields(PsdAdapter) if f.init},
+                 **kw)
     for module in (replicate, summary):
         monkeypatch.setattr(module, "study_scene", lambda c: (scene, fake))
 

@@ -10,7 +10,7 @@ import pytest
 from scipy import special, stats
 
 from bayesgran._arviz import az
-from bayesgran.inference.sampler import SamplerSettings, smc_sample_stats
+from bayesgran.inference.sampler import ReusableNuts, SamplerSettings, smc_sample_stats
 from bayesgran.inference.store import read_netcdf, write_netcdf
 
 Y = np.array([2.1, 3.3, 2.8, 3.9, 2.5])  # observations, sd 1 known
@@ -132,3 +132,34 @@ def test_numpyro_nuts_samples_the_conjugate_posterior():
     post_var = 1.0 / (1.0 / PRIOR_SD**2 + Y.size)
     mean = float(idata.posterior["mu"].mean())
     assert abs(mean - post_var * Y.sum()) < 4 * math.sqrt(post_var / 100)
+
+
+def _binomial_data_model(k):
+    """:func:`_binomial_model` with the count in ``pm.Data`` (``k_obs``)."""
+    import pymc as pm
+
+    with pm.Model() as model:
+        p = pm.Beta("p", A, B)
+        pm.Binomial("k", n=N, p=p, observed=pm.Data("k_obs", k))
+    return model
+
+
+@pytest.mark.slow
+def test_reusable_nuts_gives_pm_sample_draws_for_each_data_set():
+    """One compiled model, two data sets: each run's draws are those of pm.sample on a
+    model built for that data set, and their mean is the Beta posterior's."""
+    settings = SamplerSettings(draws=300, tune=300, chains=2, cores=1, random_seed=5,
+                               progressbar=False)
+    nuts = ReusableNuts(_binomial_data_model(K))
+    for k in (K, 90):
+        ours = nuts.sample(settings, {"k_obs": k}).posterior["p"].values
+        ref = settings.sample(_binomial_data_model(k)).posterior["p"].values
+        np.testing.assert_array_equal(ours, ref)
+        a, b = k + A, N - k + B
+        exact_sd = math.sqrt(a * b / ((a + b) ** 2 * (a + b + 1)))
+        assert abs(ours.mean() - a / (a + b)) < 4 * exact_sd / math.sqrt(150)
+
+
+def test_reusable_nuts_refuses_other_samplers():
+    with pytest.raises(ValueError, match="SamplerSettings.sample"):
+        ReusableNuts(_binomial_data_model(K)).sample(SamplerSettings(method="smc"))

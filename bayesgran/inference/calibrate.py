@@ -86,11 +86,16 @@ def independent_params(psd, spec, priors, source):
 
 
 def build_model(curves, spec: CalibrationSpec, source: str | None = None,
-                psd_params=independent_params, coords=None):
+                psd_params=independent_params, coords=None, data_containers=False):
     """Assemble the PyMC model of sieve curves.
 
     Parameters
     ----------
+    data_containers : bool, optional
+        Hold the Dirichlet-multinomial likelihood's counts in ``pm.Data`` (``units``
+        retained and ``units_above``, dims ``sample, sieve``), so other curves on the
+        same sieves and dmax can be set with ``pm.set_data`` without building and
+        compiling the model again (:class:`~bayesgran.inference.sampler.ReusableNuts`).
     psd_params : callable, optional
         ``psd_params(psd, spec, priors, source) -> {name: tensor (sample,) or scalar}``,
         called inside the model; the default gives each curve its own parameters.
@@ -127,9 +132,13 @@ def build_model(curves, spec: CalibrationSpec, source: str | None = None,
             log_p, log_below = floor_class_probs(
                 *log_class_probs(psd, theta, arr.lower, arr.upper, arr.is_top, dmax, xp),
                 arr, spec.floor, xp)
+            units, units_above = arr.units, arr.units_above
+            if data_containers:
+                units = pm.Data("units", units, dims=("sample", "sieve"))
+                units_above = pm.Data("units_above", units_above, dims=("sample", "sieve"))
             pm.BetaBinomial("retained", alpha=scale * xp.exp(log_p),
-                            beta=scale * xp.exp(log_below), n=arr.units_above,
-                            observed=arr.units, dims=("sample", "sieve"))
+                            beta=scale * xp.exp(log_below), n=units_above,
+                            observed=units, dims=("sample", "sieve"))
         else:
             pm.Normal("passing", mu=psd.cdf(arr.lower, theta, dmax, xp), sigma=scale,
                       observed=arr.passing, dims=("sample", "sieve"))

@@ -12,7 +12,8 @@ import numpy as np
 
 from ..interrupt import stop_sampling
 
-__all__ = ["SAMPLING_METHODS", "NUTS_SAMPLERS", "SamplerSettings", "smc_sample_stats"]
+__all__ = ["SAMPLING_METHODS", "NUTS_SAMPLERS", "SamplerSettings", "ReusableNuts",
+           "smc_sample_stats"]
 
 SAMPLING_METHODS = ("nuts", "smc", "laplace")
 """``SamplerSettings.method``: NUTS (default), sequential Monte Carlo (``pm.sample_smc``:
@@ -116,6 +117,73 @@ class SamplerSettings:
             log_marginal_likelihood_sd=float(lml.std(ddof=1)) if lml.size > 1 else np.nan)
         return az.InferenceData(**{g: idata[g] for g in idata.groups() if g != "sample_stats"},
                                 sample_stats=stats)
+
+
+class ReusableNuts:
+    """PyMC's NUTS on one model whose data (``pm.Data``) change between runs, with its
+    log-density and gradient compiled once.
+
+    ``pm.sample`` compiles the model's ``logp`` and ``dlogp`` on every call (1.7 s of a
+    3-parameter sieve model's 7.7 s, the log-likelihood and the predictive groups most
+    of the rest); a study that calibrates many data sets of one design pays that once
+    here. For the same data and settings the draws are those of
+    :meth:`SamplerSettings.sample` (the same seeds, jittered start and adaptation);
+    the result holds ``posterior`` and ``sample_stats`` only, no log-likelihood.
+
+    Parameters
+    ----------
+    model : pymc.Model
+        A model with only continuous free variables.
+    """
+
+    def __init__(self, model):
+        self.model = model
+        self._logp_dlogp = model.logp_dlogp_function(ravel_inputs=True)
+        self._logp_dlogp.trust_input = True
+
+    def _logp(self, point) -> float:
+        from pymc.blocking import DictToArrayBijection
+
+        return self._logp_dlogp([DictToArrayBijection.map(point).data], extra_vars={})[0]
+
+    def sample(self, settings: SamplerSettings, data=None):
+        """NUTS draws of the model with ``data`` (name -> array, for ``pm.set_data``)
+        set first, as ``settings`` say (``method = "nuts"`` with the PyMC sampler)."""
+        import pymc as pm
+        from pymc.blocking import DictToArrayBijection
+        from pymc.sampling.mcmc import _init_jitter
+        from pymc.step_methods.hmc.quadpotential import QuadPotentialDiagAdapt
+        from pymc.util import get_random_generator
+
+        if (settings.method, settings.nuts_sampler) != ("nuts", "pymc"):
+            raise ValueError("ReusableNuts runs PyMC's NUTS; sample method "
+                             f"{settings.method!r} ({settings.nuts_sampler}) with "
+                             "SamplerSettings.sample")
+        if data:
+            pm.set_data(data, model=self.model)
+        # the seeds, start and potential of pm.sample's init_nuts("jitter+adapt_diag")
+        rngs = get_random_generator(settings.random_seed).spawn(settings.chains)
+        seeds = [rng.integers(2**30) for rng in rngs]
+        starts = _init_jitter(self.model, None, seeds=seeds, jitter=True,
+                              jitter_max_retries=10, logp_fn=self._logp)
+        flat = np.array([DictToArrayBijection.map(p).data for p in starts])
+        potential = QuadPotentialDiagAdapt(flat.shape[1], flat.mean(axis=0),
+                                           np.ones(flat.shape[1]), 10, rng=seeds[0])
+        names = {v.name for v in self.model.value_vars}
+        with self.model:
+            step = pm.NUTS(potential=potential, rng=seeds[0], initial_point=starts[0],
+                           logp_dlogp_func=self._logp_dlogp,
+                           target_accept=settings.target_accept)
+            idata = pm.sample(draws=settings.draws, tune=settings.tune,
+                              chains=settings.chains, cores=1, step=step,
+                              initvals=[{k: v for k, v in p.items() if k in names}
+                                        for p in starts],
+                              random_seed=settings.random_seed, callback=stop_sampling,
+                              progressbar=settings.progressbar,
+                              compute_convergence_checks=False,
+                              idata_kwargs={"log_likelihood": False})
+        idata.sample_stats.attrs["sampler"] = "nuts (pymc)"
+        return idata
 
 
 def _per_chain(values, chains: int) -> list[np.ndarray]:

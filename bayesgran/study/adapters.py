@@ -40,14 +40,14 @@ scene path to the Dask workers, and each worker builds (and caches) its own adap
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Mapping, Protocol
 
 import numpy as np
 import xarray as xr
 
 from ..errors import SceneError
-from ..inference.calibrate import calibrate
+from ..inference.calibrate import build_model, calibrate
 from ..inference.psd_spec import CalibrationSpec
 from ..inference.priors import default_priors, draw_prior
 from ..inference.sieve import SieveArrays, class_probabilities, sieve_arrays, simulate_passing
@@ -105,7 +105,11 @@ class PsdAdapter:
     :mod:`bayesgran.inference.priors`, centred on the largest dmax, with the scene's
     ``[priors]``); every curve of the scene is simulated on its own sieves and dmax
     with the Dirichlet-multinomial sieve likelihood at the scene's resolution and
-    calibrated with :func:`bayesgran.inference.calibrate.calibrate`. A ``[compare]``
+    calibrated by the model of :func:`bayesgran.inference.calibrate.calibrate`. With
+    PyMC's NUTS that model is built and compiled once per process
+    (:class:`~bayesgran.inference.sampler.ReusableNuts`): the posterior draws are
+    those ``calibrate`` gives, without its predictive groups and log-likelihood,
+    which a study does not read; other samplers run ``calibrate``. A ``[compare]``
     list is ignored (the primary model is checked) and so are ``[indices]`` (derived
     quantities, not parameters).
     """
@@ -115,6 +119,7 @@ class PsdAdapter:
     priors: Mapping[str, dict]
     slots: tuple[_Slot, ...]
     source: str
+    _compiled: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @classmethod
     def from_scene(cls, scene, curves) -> "PsdAdapter":
@@ -174,7 +179,28 @@ class PsdAdapter:
         return curves
 
     def calibrate(self, data, sampler):
-        return calibrate(data, self.spec, sampler, self.source)
+        if (sampler.method, sampler.nuts_sampler) != ("nuts", "pymc"):
+            return calibrate(data, self.spec, sampler, self.source)
+        nuts, arr = self._reusable(data)
+        return nuts.sample(sampler, {"units": arr.units, "units_above": arr.units_above})
+
+    def _reusable(self, data):
+        """(the process' :class:`ReusableNuts`, the sieve arrays of ``data``); the model
+        is built from the first data and every later data set must share its layout."""
+        from ..inference.sampler import ReusableNuts
+
+        arr = sieve_arrays(data, self.spec.dmax_mm, self.spec.resolution, self.source,
+                           self.spec.psd_model().bounded)
+        if not self._compiled:
+            model, _ = build_model(data, self.spec, self.source, data_containers=True)
+            self._compiled.update(nuts=ReusableNuts(model), layout=arr)
+        ref = self._compiled["layout"]
+        if not (arr.samples == ref.samples and np.array_equal(arr.sieve_mm, ref.sieve_mm)
+                and np.array_equal(arr.present, ref.present)
+                and np.array_equal(arr.dmax, ref.dmax)):
+            raise ValueError("these sieve curves are not on the sieves and dmax the "
+                             "compiled recovery model was built for")
+        return self._compiled["nuts"], arr
 
     def posterior_draws(self, idata):
         post = idata.posterior
