@@ -34,6 +34,8 @@ an optional model comparison and the output folder::
     method = "nuts"                    # or "smc" (pm.sample_smc; PSD scenes): gradient-free,
                                        # multimodal posteriors, log marginal likelihood;
                                        # or "laplace" (triaxial scenes: Laplace + PSIS)
+    fallback = "nuts"                  # laplace only: where Pareto k > 0.7, NUTS, or
+                                       # "none" (stop with an error)
     nuts_sampler = "pymc"              # or "numpyro", "blackjax" (JAX NUTS; not with smc)
     draws = 1000                       # per chain (SMC: particles per chain)
     tune = 1000                        # NUTS only
@@ -122,7 +124,8 @@ from .evolution.laws import LAWS, get_law
 from .inference.priors import ALLOWED_DISTS, prior_rule
 from .inference.psd_spec import (NOISE_PARAMETERS, CalibrationSpec, EvolutionSpec, IndexSpec,
                                  LawSpec, default_law_priors)
-from .inference.sampler import NUTS_SAMPLERS, SAMPLING_METHODS, SamplerSettings
+from .inference.sampler import (LAPLACE_FALLBACKS, NUTS_SAMPLERS, SAMPLING_METHODS,
+                                SamplerSettings)
 from .inference.sieve import LIKELIHOODS
 from .psd.grading import INTERPOLATIONS
 from .psd.models import MODELS
@@ -135,7 +138,7 @@ _SCHEMA = {
     "scene": {"name": str, "description": str, "kind": str},
     "data": {"path": (str, list), "samples": list, "format": dict, "d_interp": str},
     "sampler": {"method": str, "nuts_sampler": str, "draws": int, "tune": int, "chains": int,
-                "cores": int, "target_accept": float, "random_seed": int},
+                "cores": int, "target_accept": float, "random_seed": int, "fallback": str},
     "output": {"dir": str},
 }
 """The sections of every scene and their keys (type of each value); the other sections
@@ -301,6 +304,18 @@ def _sampler(raw: dict, path: Path, kind) -> SamplerSettings:
                               for k, v in s.items()})
 
 
+def _laplace_fallback(s: dict, path: Path) -> None:
+    """``fallback``: a known one, and only with ``method = "laplace"``."""
+    if "fallback" in s:
+        if s.get("method") != "laplace":
+            raise SceneError("a setting of method = \"laplace\" (what runs where its Pareto k "
+                             "is above 0.7): drop it, or set method = \"laplace\"", path,
+                             "sampler.fallback")
+        if s["fallback"] not in LAPLACE_FALLBACKS:
+            raise SceneError(f"must be one of {list(LAPLACE_FALLBACKS)}, got "
+                             f"{s['fallback']!r}", path, "sampler.fallback")
+
+
 def _sampler_choice(s: dict, path: Path, kind) -> None:
     """``method`` and ``nuts_sampler``: known, suited to the scene kind, installed."""
     for key, choices in (("method", SAMPLING_METHODS), ("nuts_sampler", NUTS_SAMPLERS)):
@@ -319,6 +334,7 @@ def _sampler_choice(s: dict, path: Path, kind) -> None:
     elif s.get("method") == "laplace":
         raise SceneError(f"method = \"laplace\" runs triaxial scenes; a '{kind.name}' scene "
                          "is sampled with \"nuts\" or \"smc\"", path, "sampler.method")
+    _laplace_fallback(s, path)
     if s.get("method") == "smc":
         if not kind.smc:
             raise SceneError(f"SMC runs PSD scenes; a '{kind.name}' scene is sampled with NUTS "

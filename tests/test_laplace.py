@@ -1,12 +1,16 @@
 """The Laplace approximation corrected by PSIS (bayesgran.inference.laplace) and the
 ``method = "laplace"`` choice of triaxial scenes."""
 
+from dataclasses import replace
+
 import numpy as np
 import pymc as pm
 import pytest
+from pymc.exceptions import SamplingError
+from scipy.optimize import minimize
 
 from bayesgran.errors import SceneError
-from bayesgran.inference.laplace import PARETO_K_MAX, laplace_psis
+from bayesgran.inference.laplace import PARETO_K_MAX, _newton, laplace_psis, laplace_start
 from bayesgran.inference.sampler import SamplerSettings
 from bayesgran.inference.triaxial import sample_triaxial
 
@@ -81,3 +85,41 @@ def test_other_kinds_refuse_the_laplace_method():
     model, _, _ = _normal_model()
     with pytest.raises(ValueError, match="runs triaxial models"):
         SETTINGS.sample(model)
+
+
+def test_sample_triaxial_stops_where_k_is_large_and_fallback_is_none():
+    with pytest.raises(SamplingError, match=r"Pareto k \d\.\d\d > 0.7 .*fallback = \"none\""):
+        sample_triaxial(_two_modes(), replace(SETTINGS, fallback="none"))
+
+
+def test_newton_steps_reach_the_minimum_from_far_away():
+    """f(x) = sum cosh(x - c) + (x0 - x1)^2 / 2, minimum where sinh(x - c) + (x0 - x1)
+    (1, -1) = 0; from x = 0, 3 logp units and more above it."""
+    c = np.array([1.5, -0.5])
+
+    def objective(x):
+        d = x[0] - x[1]
+        return (float(np.sum(np.cosh(x - c)) + 0.5 * d * d),
+                np.sinh(x - c) + d * np.array([1.0, -1.0]))
+
+    x, hess, info = _newton(objective, np.zeros(2))
+    best = minimize(objective, np.zeros(2), jac=True, method="BFGS", options={"gtol": 1e-12})
+    assert objective(x)[0] - best.fun < 1e-8      # the Newton decrement's promise
+    np.testing.assert_allclose(x, best.x, atol=1e-4)
+    np.testing.assert_allclose(hess, np.diag(np.cosh(x - c)) + [[1, -1], [-1, 1]], rtol=1e-6)
+    assert info["newton_steps"] >= 3 and info["map_gain"] > 0.5
+    assert info["hessian_evaluations"] == 2 * 2 * (info["newton_steps"] + 1)
+
+
+def test_laplace_start_finds_the_beta_posterior_mode_and_curvature():
+    """p ~ Beta(2, 5), 37 of 120 retained: the posterior Beta(a, b), a = 39, b = 88, in
+    PyMC's logit space has its mode at log(a / b) and curvature (a + b) p (1 - p)."""
+    a, b = 37 + 2.0, 120 - 37 + 5.0
+    with pm.Model() as model:
+        p = pm.Beta("p", 2.0, 5.0)
+        pm.Binomial("k", n=120, p=p, observed=37)
+    _, mode, cov, info = laplace_start(model, chains=2, seed=3, n_starts=4)
+    p_mode = a / (a + b)
+    assert mode[0] == pytest.approx(np.log(a / b), abs=1e-7)
+    assert cov[0, 0] == pytest.approx(1 / ((a + b) * p_mode * (1 - p_mode)), rel=1e-5)
+    assert info["newton_decrement"] < 1e-8

@@ -236,6 +236,10 @@ SAMPLER = [
      "sampler.nuts_sampler", "[triaxial] nuts_sampler"),
     ("laplace on a psd scene", PSD + '[sampler]\nmethod = "laplace"\n', "sampler.method",
      'method = "laplace" runs triaxial scenes'),
+    ("fallback without laplace", TRIAXIAL + '[sampler]\nfallback = "none"\n',
+     "sampler.fallback", 'a setting of method = "laplace"'),
+    ("unknown fallback", TRIAXIAL + '[sampler]\nmethod = "laplace"\nfallback = "smc"\n',
+     "sampler.fallback", "must be one of ['nuts', 'none']"),
     ("unknown nuts sampler", PSD + '[sampler]\nnuts_sampler = "nutpie"\n',
      "sampler.nuts_sampler", "must be one of ['pymc', 'numpyro', 'blackjax']"),
 ]
@@ -256,6 +260,9 @@ def test_sampler_choice_is_read(tmp_path):
     assert load_scene(write_scene(tmp_path, PSD)).sampler.method == "nuts"
     laplace = TRIAXIAL + '[sampler]\nmethod = "laplace"\n'
     assert load_scene(write_scene(tmp_path, laplace)).sampler.method == "laplace"
+    assert load_scene(write_scene(tmp_path, laplace)).sampler.fallback == "nuts"
+    stop = load_scene(write_scene(tmp_path, laplace + 'fallback = "none"\n')).sampler
+    assert (stop.method, stop.fallback) == ("laplace", "none")
 
 
 def test_jax_sampler_not_installed(tmp_path, monkeypatch):

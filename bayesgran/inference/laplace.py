@@ -3,12 +3,12 @@
 :func:`laplace_start` finds the posterior mode (many optimiser starts, the best kept)
 and the Laplace covariance there, in PyMC's unconstrained space; NUTS starts from it
 (:func:`~bayesgran.inference.triaxial.sample_triaxial`). :func:`laplace_psis` goes one
-step further and uses it as the posterior: draws of the Laplace normal, reweighted by
-the ratio of the posterior density to the normal's, the weights Pareto-smoothed
-(PSIS, Vehtari et al. 2024, ``arviz.psislw``), and resampled. The Pareto k of the
-weights says whether that is trustworthy: k <= :data:`PARETO_K_MAX` (0.7) and the
-importance-sampling estimate is reliable; above, the normal misses the posterior's
-tails and the caller falls back to NUTS.
+step further and uses it as the posterior: draws of a multivariate t around the Laplace
+normal, reweighted by the ratio of the posterior density to the proposal's, the
+weights Pareto-smoothed (PSIS, Vehtari et al. 2024, ``arviz.psislw``), and resampled.
+The Pareto k of the weights says whether that is trustworthy: k <= :data:`PARETO_K_MAX`
+(0.7) and the importance-sampling estimate is reliable; above, the proposal misses the
+posterior's tails and the caller falls back to NUTS (or stops).
 """
 
 from __future__ import annotations
@@ -17,14 +17,21 @@ import time
 from collections.abc import Mapping
 
 import numpy as np
+from scipy import stats
 
 from ..errors import SimulationError
 
-__all__ = ["PARETO_K_MAX", "laplace_covariance", "laplace_psis", "laplace_start"]
+__all__ = ["PARETO_K_MAX", "PROPOSAL_DF", "laplace_covariance", "laplace_psis", "laplace_start"]
 
 PARETO_K_MAX = 0.7
 """Largest Pareto k of the importance weights at which :func:`laplace_psis` keeps its
 draws (Vehtari et al.: above 0.7 the estimate's error falls too slowly to be useful)."""
+
+PROPOSAL_DF = 7
+"""Degrees of freedom of :func:`laplace_psis`' multivariate-t proposal. Heavier tails than
+the Laplace normal bound the weights where the posterior's tails are the heavier ones
+(replicate 0 of the rockfill Laplace study, 1000 proposals: Pareto k 0.47 from the
+normal, 0.05 from t with 7 degrees of freedom, 0.30 with 4)."""
 
 
 def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: int = 4,
@@ -41,8 +48,9 @@ def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: i
     start values;
     skipping those whose simulation fails), the best ``n_refine`` continued to
     convergence and the best optimum kept (``map_logps`` in the returned info, so a
-    report can show how far apart the optima were); then the Hessian by central
-    differences of the exact gradient (the simulator has no second derivative). Returns the
+    report can show how far apart the optima were); then Newton steps to the mode
+    (:func:`_newton`) with the Hessian by central differences of the exact gradient
+    (the simulator has no second derivative). Returns the
     initial point of each chain (the mode plus one draw of N(0, cov) each), the mode
     and the covariance (the mass matrix NUTS starts from), and the evaluations used.
     """
@@ -105,13 +113,7 @@ def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: i
     runs = [minimize(objective, r.x, jac=True, method="L-BFGS-B", options={"maxiter": 2000})
             for r in best]
     res = min(runs, key=lambda r: r.fun)
-    mode = res.x
-    h = 1e-5 * np.maximum(1.0, np.abs(mode))
-    hess = np.empty((mode.size, mode.size))
-    for i in range(mode.size):
-        e = np.zeros_like(mode)
-        e[i] = h[i]
-        hess[i] = (objective(mode + e)[1] - objective(mode - e)[1]) / (2 * h[i])
+    mode, hess, newton = _newton(objective, res.x)
     cov, chol = laplace_covariance(hess)
     chains_start = []
     for _ in range(chains):  # a draw of the Laplace approximation with a finite logp
@@ -126,8 +128,58 @@ def laplace_start(model, chains: int, seed: int, n_starts: int = 64, n_refine: i
         "map_evaluations": int(sum(r.nfev for r in scouts + runs)), "map_starts": len(starts),
         "map_converged": int(_converged(runs, res)),
         "map_logp_spread": float(max(r.fun for r in runs) - res.fun),
-        "map_logps": [float(-r.fun) for r in runs],
-        "hessian_evaluations": 2 * mode.size}
+        "map_logps": [float(-r.fun) for r in runs], **newton}
+
+
+def _hessian(objective, x) -> np.ndarray:
+    """The Hessian of ``objective`` at ``x`` by central differences of its exact gradient
+    (the simulator has no second derivative)."""
+    h = 1e-5 * np.maximum(1.0, np.abs(x))
+    hess = np.empty((x.size, x.size))
+    for i in range(x.size):
+        e = np.zeros_like(x)
+        e[i] = h[i]
+        hess[i] = (objective(x + e)[1] - objective(x - e)[1]) / (2 * h[i])
+    return hess
+
+
+def _newton(objective, x, max_steps: int = 20, decrement_tol: float = 1e-8):
+    """Damped Newton steps from the L-BFGS-B optimum ``x`` to the mode.
+
+    L-BFGS-B can stop far from the mode here, on its relative-reduction test: its line
+    searches meet the round-off of the adaptive integrator, whose step sequence moves
+    with the parameters. Measured on replicate 1 of the rockfill Laplace recovery
+    study: the best of 4 refined runs ended 94 logp units below the mode, with a
+    gradient of 272; 8 Newton steps (4.6 s) reached it. Each step takes the direction
+    ``-C g`` (``C`` :func:`laplace_covariance` of the Hessian: non-convex directions
+    get unit curvature) with backtracking to the Armijo condition, until the Newton
+    decrement ``g' C g`` is below ``decrement_tol``. Returns ``(mode, hessian,
+    info)``, info with ``newton_steps``, ``newton_decrement`` (the last one),
+    ``map_gain`` (logp gained over ``x``) and ``hessian_evaluations`` (gradients).
+    """
+    f0, g = objective(x)
+    f = f0
+    hess = _hessian(objective, x)
+    steps, n_hess = 0, 1
+    for _ in range(max_steps):
+        cov, _ = laplace_covariance(hess)
+        step = -cov @ g
+        decrement = float(-g @ step)
+        if not decrement > decrement_tol:
+            break
+        t = 1.0
+        while t >= 1e-4:
+            f_new, g_new = objective(x + t * step)
+            if f_new <= f - 1e-4 * t * decrement:
+                break
+            t *= 0.5
+        else:
+            break       # no descent along the Newton direction: as close as it gets
+        x, f, g = x + t * step, f_new, g_new
+        hess = _hessian(objective, x)
+        steps, n_hess = steps + 1, n_hess + 1
+    return x, hess, {"newton_steps": steps, "newton_decrement": decrement,
+                     "map_gain": float(f0 - f), "hessian_evaluations": 2 * x.size * n_hess}
 
 
 def _converged(runs, best) -> bool:
@@ -171,9 +223,11 @@ def laplace_psis(model, sampler, start_values: Mapping[str, float] | None = None
                  laplace=None):
     """The Laplace approximation of ``model``'s posterior corrected by PSIS.
 
-    ``sampler.chains * sampler.draws`` draws of N(mode, cov) in the unconstrained space
-    (``laplace``: a :func:`laplace_start` result, else it is run with ``start_values``),
-    log weights ``logp(x) - log N(x)`` (``-inf`` where the density is not finite, e.g.
+    ``sampler.chains * sampler.draws`` draws of a multivariate t with
+    :data:`PROPOSAL_DF` degrees of freedom, centre ``mode`` and scale ``cov``, the
+    Laplace normal with heavier tails, in the unconstrained space (``laplace``: a
+    :func:`laplace_start` result, else it is run with ``start_values``), log weights
+    ``logp(x) - log q(x)`` (``-inf`` where the density is not finite, e.g.
     a failed simulation), Pareto-smoothed; then as many draws resampled with those
     weights (with replacement, as Stan's Pathfinder does), in ``sampler.chains``
     "chains" of independent draws. Returns ``(idata, info)``: ``idata`` with the
@@ -198,10 +252,9 @@ def laplace_psis(model, sampler, start_values: Mapping[str, float] | None = None
     n = sampler.chains * sampler.draws
     rng = np.random.default_rng([sampler.random_seed, 17])
     chol = np.linalg.cholesky(cov)
-    z = rng.standard_normal((n, mode.size))
-    x = mode + z @ chol.T
-    log_q = (-0.5 * np.sum(z ** 2, axis=1) - np.sum(np.log(np.diag(chol)))
-             - 0.5 * mode.size * np.log(2 * np.pi))
+    scale = np.sqrt(rng.chisquare(PROPOSAL_DF, n) / PROPOSAL_DF)
+    x = mode + (rng.standard_normal((n, mode.size)) / scale[:, None]) @ chol.T
+    log_q = stats.multivariate_t(mode, cov, df=PROPOSAL_DF).logpdf(x)
     logp = model.compile_logp()
     ip = model.initial_point()        # the layout of laplace_start's vectors
     info_map = DictToArrayBijection.map({v.name: ip[v.name]

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..interrupt import stop_sampling
 
-__all__ = ["SAMPLING_METHODS", "NUTS_SAMPLERS", "SamplerSettings", "ReusableNuts",
+__all__ = ["SAMPLING_METHODS", "NUTS_SAMPLERS", "LAPLACE_FALLBACKS", "SamplerSettings", "ReusableNuts",
            "smc_sample_stats"]
 
 SAMPLING_METHODS = ("nuts", "smc", "laplace")
@@ -24,6 +24,11 @@ or, for triaxial scenes only, the Laplace approximation corrected by PSIS
 NUTS_SAMPLERS = ("pymc", "numpyro", "blackjax")
 """``SamplerSettings.nuts_sampler``: PyMC's NUTS (default) or a JAX NUTS (the PyTensor
 graph translated to JAX; needs ``pip install -e ".[constitutive]"``)."""
+LAPLACE_FALLBACKS = ("nuts", "none")
+"""``SamplerSettings.fallback``: where the Laplace approximation's Pareto k is above 0.7,
+NUTS from the same start (default), or none: stop with ``pymc``'s ``SamplingError``
+(a recovery study then records the replicate as refused, which measures the method
+itself)."""
 
 
 @dataclass(frozen=True)
@@ -47,6 +52,9 @@ class SamplerSettings:
     nuts_sampler : str
         NUTS implementation, ``"pymc"``, ``"numpyro"`` or ``"blackjax"``
         (:data:`NUTS_SAMPLERS`); JAX is imported only for the latter two.
+    fallback : str
+        With ``method = "laplace"``: what runs where Pareto k > 0.7
+        (:data:`LAPLACE_FALLBACKS`).
     """
 
     draws: int = 1000
@@ -58,6 +66,7 @@ class SamplerSettings:
     progressbar: bool = True
     method: str = "nuts"
     nuts_sampler: str = "pymc"
+    fallback: str = "nuts"
 
     def sample(self, model):
         """Sample ``model`` with these settings, pointwise log-likelihood stored.

@@ -9,6 +9,7 @@ from collections.abc import Mapping
 from ..._jax import jnp
 import numpy as np
 import pymc as pm
+from pymc.exceptions import SamplingError
 
 from ...errors import SceneError
 from ...interrupt import stop_sampling
@@ -42,7 +43,8 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
     ``sampler.method`` (:data:`~bayesgran.inference.triaxial_spec.TRIAXIAL_METHODS`):
     ``"nuts"``, or ``"laplace"``: :func:`~bayesgran.inference.laplace.laplace_psis`
     from the same start, and NUTS only where its Pareto k exceeds 0.7
-    (``sample_stats.attrs["method"]`` says which ran, with ``pareto_k``).
+    (``sample_stats.attrs["method"]`` says which ran, with ``pareto_k``), or, with
+    ``sampler.fallback = "none"``, ``pymc.exceptions.SamplingError`` there.
     Both samplers start from :func:`laplace_start` with a dense mass matrix: the
     parameters of this model are strongly correlated (e.g. N and lam, H0 and G0), and
     a diagonal mass matrix needs trajectories of 256 leapfrog steps or more (measured
@@ -85,8 +87,14 @@ def sample_triaxial(model, sampler, nuts_sampler: str = "pymc",
             if idata is not None:
                 _record(idata, "laplace + psis", "", start_info, before)
                 return idata
-            method = (f"nuts ({nuts_sampler}): the Laplace approximation's Pareto k "
-                      f"{start_info['pareto_k']:.2f} > {PARETO_K_MAX}")
+            reason = (f"the Laplace approximation's Pareto k {start_info['pareto_k']:.2f} "
+                      f"> {PARETO_K_MAX}")
+            if sampler.fallback == "none":
+                raise SamplingError(f"{reason} (importance-sampling ESS "
+                                    f"{start_info['importance_ess']:.0f} of "
+                                    f"{start_info['proposals']}), and [sampler] fallback = "
+                                    "\"none\": no draws")
+            method = f"nuts ({nuts_sampler}): {reason}"
         if nuts_sampler == "pymc":
             with warnings.catch_warnings():   # "QuadPotentialFullAdapt is experimental"
                 warnings.simplefilter("ignore", UserWarning)
