@@ -7,10 +7,12 @@ import numpy as np
 import pymc as pm
 import pytest
 from pymc.exceptions import SamplingError
+from scipy import special, stats
 from scipy.optimize import minimize
 
 from bayesgran.errors import SceneError
-from bayesgran.inference.laplace import PARETO_K_MAX, _newton, laplace_psis, laplace_start
+from bayesgran.inference.laplace import (PARETO_K_MAX, _newton, _t_log_density,
+                                        laplace_covariance, laplace_psis, laplace_start)
 from bayesgran.inference.sampler import SamplerSettings
 from bayesgran.inference.triaxial import sample_triaxial
 
@@ -123,3 +125,23 @@ def test_laplace_start_finds_the_beta_posterior_mode_and_curvature():
     assert mode[0] == pytest.approx(np.log(a / b), abs=1e-7)
     assert cov[0, 0] == pytest.approx(1 / ((a + b) * p_mode * (1 - p_mode)), rel=1e-5)
     assert info["newton_decrement"] < 1e-8
+
+
+def test_the_t_proposal_density_is_scipys_and_takes_stiff_scales():
+    rng = np.random.default_rng(2)
+    a = rng.normal(size=(3, 3))
+    cov = a @ a.T + 0.5 * np.eye(3)
+    chol = np.linalg.cholesky(cov)
+    delta = rng.standard_normal((50, 3)) * 3
+    centre = np.array([1.0, -2.0, 0.5])
+    ref = stats.multivariate_t(centre, cov, df=7).logpdf(centre + delta @ chol.T)
+    np.testing.assert_allclose(_t_log_density(delta, chol, 7), ref, rtol=1e-12)
+    # curvatures 1, 1e6 and 1e12 (clipped to 1e10): sds 1, 1e-3 and 1e-5, which SciPy
+    # calls singular; the density of a diagonal scale in closed form
+    stiff = np.linalg.cholesky(laplace_covariance(np.diag([1.0, 1e6, 1e12]))[0])
+    d2 = np.sum(delta ** 2, axis=1)
+    exact = (special.gammaln(5.0) - special.gammaln(3.5) - 1.5 * np.log(7 * np.pi)
+             - np.log(1e-3 * 1e-5) - 5.0 * np.log1p(d2 / 7))
+    np.testing.assert_allclose(_t_log_density(delta, stiff, 7), exact, rtol=1e-12)
+    with pytest.raises(np.linalg.LinAlgError):
+        stats.multivariate_t(np.zeros(3), stiff @ stiff.T, df=7)

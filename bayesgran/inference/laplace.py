@@ -17,7 +17,7 @@ import time
 from collections.abc import Mapping
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from ..errors import SimulationError
 
@@ -219,6 +219,18 @@ def _slice(raveled, name: str) -> slice:
     raise KeyError(name)
 
 
+def _t_log_density(delta, chol, df: float) -> np.ndarray:
+    """Log density of the multivariate t (``df`` degrees of freedom, scale ``chol
+    chol'``, any square root) at ``centre + delta @ chol.T``: ``lgamma((df + d)/2) -
+    lgamma(df/2) - d/2 log(df pi) - log |det chol| - (df + d)/2 log(1 + |delta|^2/df)``.
+    From the factor, so a scale with curvatures up to :func:`laplace_covariance`'s 1e10
+    works (SciPy's ``multivariate_t`` calls that singular)."""
+    d = delta.shape[1]
+    return (special.gammaln(0.5 * (df + d)) - special.gammaln(0.5 * df)
+            - 0.5 * d * np.log(df * np.pi) - np.linalg.slogdet(chol)[1]
+            - 0.5 * (df + d) * np.log1p(np.sum(delta ** 2, axis=1) / df))
+
+
 def laplace_psis(model, sampler, start_values: Mapping[str, float] | None = None,
                  laplace=None):
     """The Laplace approximation of ``model``'s posterior corrected by PSIS.
@@ -252,9 +264,10 @@ def laplace_psis(model, sampler, start_values: Mapping[str, float] | None = None
     n = sampler.chains * sampler.draws
     rng = np.random.default_rng([sampler.random_seed, 17])
     chol = np.linalg.cholesky(cov)
-    scale = np.sqrt(rng.chisquare(PROPOSAL_DF, n) / PROPOSAL_DF)
-    x = mode + (rng.standard_normal((n, mode.size)) / scale[:, None]) @ chol.T
-    log_q = stats.multivariate_t(mode, cov, df=PROPOSAL_DF).logpdf(x)
+    delta = (rng.standard_normal((n, mode.size))
+             / np.sqrt(rng.chisquare(PROPOSAL_DF, n) / PROPOSAL_DF)[:, None])
+    x = mode + delta @ chol.T
+    log_q = _t_log_density(delta, chol, PROPOSAL_DF)
     logp = model.compile_logp()
     ip = model.initial_point()        # the layout of laplace_start's vectors
     info_map = DictToArrayBijection.map({v.name: ip[v.name]
