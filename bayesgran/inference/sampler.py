@@ -12,8 +12,8 @@ import numpy as np
 
 from ..interrupt import stop_sampling
 
-__all__ = ["SAMPLING_METHODS", "NUTS_SAMPLERS", "LAPLACE_FALLBACKS", "SamplerSettings", "ReusableNuts",
-           "smc_sample_stats"]
+__all__ = ["SAMPLING_METHODS", "NUTS_SAMPLERS", "LAPLACE_FALLBACKS", "SamplerSettings",
+           "ReusableNuts", "smc_sample_stats"]
 
 SAMPLING_METHODS = ("nuts", "smc", "laplace")
 """``SamplerSettings.method``: NUTS (default), sequential Monte Carlo (``pm.sample_smc``:
