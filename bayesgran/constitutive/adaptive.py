@@ -192,39 +192,34 @@ def _solve(theta, e_s0, y0, p0, drained, ts, t_end, rtol, atol, max_steps, h_ini
     f, f_det = _rhs(theta, e_s0, drained)
     floor = LIQUEFIED_P_RATIO * p0
 
-    def write(outs, idx, t0, t1, y0, q_mat, h, step):
-        # fill outs[.][idx], ... for every output point ts[k] <= t1 (ts sorted)
-        def cond(c):
-            k = c[1]
-            return (k < n_out) & (ts[jnp.minimum(k, n_out - 1)] <= t1)
-
-        def body(c):
-            (o, s, xs), k = c
-            x = jnp.clip((ts[k] - t0) / jnp.where(h > 0, h, 1.0), 0.0, 1.0)
-            o = o.at[k].set(y0 + h * (q_mat @ _powers(x)))
-            if record:
-                s, xs = s.at[k].set(step), xs.at[k].set(x)
-            return (o, s, xs), k + 1
-
-        return jax.lax.while_loop(cond, body, (outs, idx))
+    def write(outs, t0, t1, y0, q_mat, h, step, accept):
+        # every output point in (t0, t1] of an accepted step, from its continuous
+        # extension: one masked pass over all points (no inner loop, which vmap would
+        # turn into a select of the whole buffer per iteration)
+        o, s, xs = outs
+        sel = accept & (ts > t0) & (ts <= t1)
+        x = jnp.clip((ts - t0) / jnp.where(h > 0, h, 1.0), 0.0, 1.0)
+        o = jnp.where(sel[:, None], y0 + h * (_powers(x).T @ q_mat.T), o)
+        if record:
+            s, xs = jnp.where(sel, step, s), jnp.where(sel, x, xs)
+        return o, s, xs
 
     zero = jnp.zeros_like(p0)
     f0, sign0 = f_det(y0)
     tape_out = (jnp.zeros(n_out, jnp.int32), jnp.zeros(n_out)) if record else (None, None)
-    outs0, idx0 = write((jnp.zeros((n_out, 6)) + y0, *tape_out), jnp.int32(0), zero, zero,
-                        y0, jnp.zeros((6, 4)), zero, jnp.int32(0))
+    outs0 = (jnp.zeros((n_out, 6)) + y0, *tape_out)     # points at e1 = 0 hold y0
     steps = ((jnp.zeros((max_steps + 1 + _CHUNK, 6)).at[0].set(y0),
               jnp.zeros(max_steps + _CHUNK))
              if record else (None, None))
 
-    # carry: t, y, f, h, err_prev, (out, s_out, x_out), idx, n_acc, n_rej, n_rhs,
+    # carry: t, y, f, h, err_prev, (out, s_out, x_out), t_done, n_acc, n_rej, n_rhs,
     # status, rejected_last, liquefied, (ys, hs)
     def cond(c):
         t, n_acc, n_rej, status = c[0], c[7], c[8], c[10]
         return (t < t_end) & (status == 0) & (n_acc + n_rej < max_steps)
 
     def body(c):
-        t, y, fy, h, err_prev, outs, idx, n_acc, n_rej, n_rhs, status, rej_last, _, steps = c
+        t, y, fy, h, err_prev, outs, t_done, n_acc, n_rej, n_rhs, status, rej_last, _, steps = c
         last = t + h >= t_end
         h = jnp.where(last, t_end - t, h)
         ks, y_new = _stages(f, y, fy, h)
@@ -249,7 +244,7 @@ def _solve(theta, e_s0, y0, p0, drained, ts, t_end, rtol, atol, max_steps, h_ini
         x_ev, y_ev = _event_state(y, h, q_mat, floor)
         t_ev = jnp.where(liq, t + x_ev * h, t_new)
         y_ev = jnp.where(liq, y_ev, y_new)
-        outs_a, idx_a = write(outs, idx, t, t_ev, y, q_mat, h, n_acc)
+        outs = write(outs, t, t_ev, y, q_mat, h, n_acc, accept)
         if record:   # rejected attempts are overwritten by the next accepted one
             steps = (steps[0].at[n_acc + 1].set(y_ev), steps[1].at[n_acc].set(h))
         tiny = (~accept) & (h_next < 1e-12 * t_end)
@@ -257,18 +252,17 @@ def _solve(theta, e_s0, y0, p0, drained, ts, t_end, rtol, atol, max_steps, h_ini
                 jnp.where(accept, y_ev, y),
                 jnp.where(accept, f_new, fy), h_next,
                 jnp.where(accept, jnp.maximum(err, 1e-4), err_prev),
-                jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), outs_a, outs),
-                jnp.where(accept, idx_a, idx),
+                outs, jnp.where(accept, t_ev, t_done),
                 n_acc + accept, n_rej + (~accept), n_rhs + 6,
                 jnp.where(tiny, 2, status), ~accept, liq, steps)
 
-    c0 = (zero, y0, f0, h_init, jnp.asarray(1e-4), outs0, idx0, jnp.int32(0),
+    c0 = (zero, y0, f0, h_init, jnp.asarray(1e-4), outs0, zero, jnp.int32(0),
           jnp.int32(0), jnp.int32(1), jnp.int32(0), jnp.asarray(False), jnp.asarray(False),
           steps)
-    (t, y, _, _, _, (out, s_out, x_out), idx, n_acc, n_rej, n_rhs, status, _, liquefied,
+    (t, y, _, _, _, (out, s_out, x_out), t_done, n_acc, n_rej, n_rhs, status, _, liquefied,
      steps) = jax.lax.while_loop(cond, body, c0)
     status = jnp.where((status == 0) & (t < t_end), 1, status)
-    frozen = jnp.arange(n_out) >= idx                   # after a failure or the event
+    frozen = ts > t_done                                # after a failure or the event
     out = jnp.where(frozen[:, None], y, out)
     tape = (steps[0], steps[1], jnp.where(frozen, n_acc, s_out), x_out) if record else None
     return out, status, n_rhs, n_acc, n_rej, liquefied, tape
