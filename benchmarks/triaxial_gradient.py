@@ -3,11 +3,12 @@
 For each shipped triaxial scene (models/rockfill_triaxial.toml, cambria_triaxial.toml):
 the wall time, after compilation, of (a) the adaptive programme alone (forward, no
 derivative), (b) the programme with its Jacobian (``jax.jacfwd``, one tangent per free
-parameter), (b') the value and gradient of ``q . g`` (g fixed, random) in reverse mode
+parameter), (b1) ``jax.jvp`` with one tangent (all ones: what a derivative costs
+regardless of the number of parameters), (b') the value and gradient of ``q . g`` (g fixed, random) in reverse mode
 (``gradient="reverse"``, the discrete adjoint) and (c) the PyMC ``logp`` + ``dlogp`` of
 the whole model (the Op, the Gaussian terms and the isotropic ICL term), each the
 median of repeats interleaved in one run, at the table 8.1 truth. Ratios (b)/(a),
-(b')/(a) and (c)/(b) are what to read on this shared machine. Also the compile times (first call).
+(b1)/(a), (b')/(a) and (c)/(b) are what to read on this shared machine. Also the compile times (first call).
 
 Output: reports/bench/triaxial_gradient.json. Usage: python benchmarks/triaxial_gradient.py
 """
@@ -60,6 +61,8 @@ def main():
 
         fwd = jax.jit(forward)
         jac = jax.jit(tx.make_simulator(prog, spec))
+        ones = np.ones_like(x)
+        jvp1 = jax.jit(lambda v, f=forward, t=ones: jax.jvp(lambda w: f(w)[0], (v,), (t,)))
         g = np.random.default_rng(0).standard_normal(prog.e1.shape)
 
         def reverse(v, prog=prog, spec=spec, g=g):   # q . g and its gradient, reverse mode
@@ -81,14 +84,17 @@ def main():
                 point[model.rvs_to_values[rv].name] = (
                     tr.forward(value, *rv.owner.inputs).eval() if tr else value)
         compile_s = {"forward": _timed(fwd, x), "jacobian": _timed(jac, x),
+                     "jvp_one_tangent": _timed(jvp1, x),
                      "reverse_gradient": _timed(rev, x)}
         t = time.perf_counter()
         logp_dlogp(point)
         compile_s["pymc_logp_dlogp"] = time.perf_counter() - t
-        runs = {"forward": [], "jacobian": [], "reverse_gradient": [], "pymc_logp_dlogp": []}
+        runs = {"forward": [], "jacobian": [], "jvp_one_tangent": [], "reverse_gradient": [],
+                "pymc_logp_dlogp": []}
         for _ in range(REPEATS):
             runs["forward"].append(_timed(fwd, x))
             runs["jacobian"].append(_timed(jac, x))
+            runs["jvp_one_tangent"].append(_timed(jvp1, x))
             runs["reverse_gradient"].append(_timed(rev, x))
             t = time.perf_counter()
             logp_dlogp(point)
@@ -99,12 +105,15 @@ def main():
                          "n_points": int(prog.mask.sum()), "rhs_evaluations": n_rhs,
                          "compile_s": compile_s, "median_s": med,
                          "jacobian_over_forward": med["jacobian"] / med["forward"],
+                         "jvp_one_tangent_over_forward": (med["jvp_one_tangent"]
+                                                          / med["forward"]),
                          "reverse_gradient_over_forward": (med["reverse_gradient"]
                                                            / med["forward"]),
                          "pymc_over_jacobian": med["pymc_logp_dlogp"] / med["jacobian"]}
         print(f"{name}: {len(prog.names)} tests, {len(spec.free_in_order)} free, "
               f"forward {1e3 * med['forward']:.2f} ms, with Jacobian "
               f"{1e3 * med['jacobian']:.2f} ms ({results[name]['jacobian_over_forward']:.1f}x), "
+              f"one tangent {results[name]['jvp_one_tangent_over_forward']:.1f}x, "
               f"reverse gradient {1e3 * med['reverse_gradient']:.2f} ms "
               f"({results[name]['reverse_gradient_over_forward']:.1f}x), "
               f"PyMC logp+dlogp {1e3 * med['pymc_logp_dlogp']:.2f} ms; compile "

@@ -1,4 +1,4 @@
-"""Side-by-side tables: GrainLearning's iterative Bayesian filter against bayesgran's NUTS.
+"""Side-by-side tables: GrainLearning's iterative Bayesian filter against bayesgran.
 
     /work/venv/bin/python benchmarks/grainlearning/compare.py [--study DIR]
         [--bayesgran GLOB ...]
@@ -121,7 +121,8 @@ def bayesgran_record(path: Path, names: list[str]) -> dict | None:
             "evaluations": evaluations, "evaluations_counted": counted,
             "wall_seconds": float(attrs.get("run_seconds", np.nan)),
             "sampling_seconds": float(attrs.get("sampling_time", np.nan)),
-            "divergences": int(attrs.get("divergences", -1)), "parameters": params}
+            "divergences": int(attrs.get("divergences", -1)),
+            "sampler": str(ss.get("method", "nuts")), "parameters": params}
 
 
 def bayesgran_records(patterns, fingerprints: dict[str, str], names) -> list[dict]:
@@ -168,8 +169,15 @@ def study_record(path: Path, names: list[str]) -> dict | None:
                                     "missing: the replicate file has no simulations_total"),
             "wall_seconds": float(root["wall_seconds"]),
             "divergences": int(root["divergences"]),
+            "sampler": str(root.attrs.get("method", "nuts")),
             "r_hat_max": float(free["r_hat"].max()),
             "ess_bulk_min": float(free["ess_bulk"].min()), "parameters": params}
+
+
+def bayesgran_label(records) -> str:
+    """The bayesgran column's name: the sampling methods that ran (e.g. "bayesgran nuts",
+    "bayesgran laplace + psis"; both where a replicate fell back to NUTS)."""
+    return "bayesgran " + " / ".join(sorted({r["sampler"] for r in records}))
 
 
 def _recorded_simulations(root) -> int | None:
@@ -212,13 +220,14 @@ def study_pairs(study: Path, names):
                        if r["fingerprint"] not in common} - gone)
     if not common:
         return {}, unpaired, [], failures
-    methods = {"bayesgran NUTS (recovery study)": bg, **gl}
+    label = f"{bayesgran_label(bg)} (recovery study)"
+    methods = {label: bg, **gl}
     paired = {m: sorted((r for r in recs if r["fingerprint"] in common),
                         key=lambda r: r["replicate"]) for m, recs in methods.items()}
     left_out = [f"{m} ({len(recs)} of {len(common)})" for m, recs in paired.items()
                 if len(recs) != len(common)]
     paired = {m: recs for m, recs in paired.items() if len(recs) == len(common)}
-    first = paired["bayesgran NUTS (recovery study)"]
+    first = paired[label]
     for m, recs in paired.items():
         for r, b in zip(recs, first):
             if r["replicate"] != b["replicate"]:
@@ -417,7 +426,7 @@ def fixed_truth(patterns, names) -> tuple[dict, dict, list[str], bool]:
                     for r in recs}
     bg = bayesgran_records(patterns, fingerprints, names)
     if bg:
-        methods = {"bayesgran NUTS": bg, **methods}
+        methods = {bayesgran_label(bg): bg, **methods}
     table = {m: summary(recs, names) for m, recs in methods.items()}
     rep0 = {m: r for m, recs in methods.items() for r in recs if r["replicate"] == "rep00"}
     missing = sorted(set(fingerprints.values()) - {r["replicate"] for r in bg})
