@@ -109,20 +109,26 @@ def bayesgran_record(path: Path, names: list[str]) -> dict | None:
                         "q95": float(hi), "covered": bool(lo <= truth[name] <= hi)}
     ss = idata.sample_stats.attrs
     if "simulations_total" in ss:
-        evaluations, counted = int(ss["simulations_total"]), "start + tuning + draws"
+        evaluations = int(ss["simulations_total"])
+        counted = "with Jacobian: start + tuning + draws"
     else:  # results written before simulations_total: tuning is not in the file
         evaluations = int(ss.get("simulations_in_this_process", 0)
                           + idata.sample_stats["simulations"].sum())
         counted = "start + draws (tuning not recorded in this file)"
+    sampler = str(ss.get("method", "nuts"))
+    sampling = float(attrs.get("sampling_time", np.nan))
+    if sampler.startswith("laplace"):   # Laplace + PSIS: the start, then value-only weights
+        counted = "the Laplace start with its Jacobian, the importance weights without"
+        sampling = float(ss.get("start_seconds", np.nan) + ss.get("importance_seconds", np.nan))
     return {"method": "bayesgran", "file": str(path.relative_to(rockfill.REPO)),
             "fingerprint": rockfill.fingerprint(cd["q_kPa"].values, cd["second"].values,
                                                 cd["mask"].values, cd["iso_e"].values,
                                                 cd["iso_mask"].values),
             "evaluations": evaluations, "evaluations_counted": counted,
             "wall_seconds": float(attrs.get("run_seconds", np.nan)),
-            "sampling_seconds": float(attrs.get("sampling_time", np.nan)),
+            "sampling_seconds": sampling,
             "divergences": int(attrs.get("divergences", -1)),
-            "sampler": str(ss.get("method", "nuts")), "parameters": params}
+            "sampler": sampler, "parameters": params}
 
 
 def bayesgran_records(patterns, fingerprints: dict[str, str], names) -> list[dict]:
@@ -303,7 +309,7 @@ def _cost_note(s: dict) -> str:
                 f"{s['stopped_by_sigma_tol']}/{s['n']}; forward runs only")
     if "sampling_median" in s:
         return (f"whole `bayesgran run`; sampling alone {s['sampling_median']:.0f} s; "
-                f"evaluations with Jacobian ({'; '.join(s['evaluations_counted'])})")
+                f"evaluations: {'; '.join(s['evaluations_counted'])}")
     return (f"simulation + calibration of the replicate, one core; "
             f"{s['divergences_total']} divergences in all, max R-hat {s['r_hat_max']:.3f}, "
             f"min bulk ESS {s['ess_bulk_min']:.0f}; evaluations: "
