@@ -7,7 +7,7 @@ The scene ``models/rockfill_triaxial.toml`` (8 triaxial tests + 1 isotropic test
 free parameters, table 8.1 truth) is calibrated by each method in a fresh process of
 its own, one after the other, with 4 chains, the scene's seed and target_accept:
 
-- ``pymc``: today's default, PyMC NUTS from the Laplace start (2 chain processes);
+- ``pymc``: PyMC NUTS from the Laplace start (2 chain processes; ``method = "nuts"``);
 - ``numpyro_sequential``: numpyro NUTS, chains one after the other;
 - ``numpyro_vectorized``: numpyro NUTS, the 4 chains in one vmapped JAX call;
 - ``laplace``: the Laplace approximation corrected by PSIS
@@ -19,8 +19,9 @@ Per run: wall time of building the model and sampling (compilation included), th
 Laplace start's share,
 simulations (each a forward programme, with its Jacobian where a gradient was taken),
 largest R-hat, smallest bulk and tail ESS and those per second of wall time,
-divergences (NUTS), Pareto k and importance-sampling ESS (Laplace), and how many of
-the 9 parameters' 90 % intervals (5-95 % quantiles) hold the truth.
+divergences (NUTS), Pareto k and importance-sampling ESS (Laplace: ``1 / sum w^2``, the
+honest count; the ESS of its resampled draws, which repeat proposals, is higher), and how
+many of the 9 parameters' 90 % intervals (5-95 % quantiles) hold the truth.
 
 Output: ``reports/bench/triaxial_calibration_speed.json`` and ``.md``.
 """
@@ -116,14 +117,15 @@ def _run(name, draws, tune, cache: Path) -> dict:
 def _table(rows) -> str:
     cols = ["method", "cache", "ran", "wall s", "start s", "simulations", "R-hat max",
             "ESS bulk / tail min", "ESS bulk per s", "divergences", "Pareto k",
-            "90 % covered"]
+            "importance ESS", "90 % covered"]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         k = "" if r["pareto_k"] is None else f"{r['pareto_k']:.2f}"
+        is_ess = "" if r["importance_ess"] is None else f"{r['importance_ess']:.0f}"
         cells = [r["method"], r["cache"], r["ran"], f"{r['wall_seconds']:.0f}",
                  f"{r['start_seconds']:.0f}", str(r["simulations"]),
                  f"{r['r_hat_max']:.3f}", f"{r['ess_bulk_min']:.0f} / {r['ess_tail_min']:.0f}",
-                 f"{r['ess_bulk_per_second']:.2f}", str(r["divergences"]), k,
+                 f"{r['ess_bulk_per_second']:.2f}", str(r["divergences"]), k, is_ess,
                  f"{r['covered_90']}/{r['parameters']}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -1,20 +1,25 @@
 """Cost of one log-density-and-gradient evaluation of the triaxial scenes (issue 5).
 
-For each shipped triaxial scene (models/rockfill_triaxial.toml, cambria_triaxial.toml):
-the wall time, after compilation, of (a) the adaptive programme alone (forward, no
-derivative), (b) the programme with its Jacobian (``jax.jacfwd``, one tangent per free
-parameter), (b1) ``jax.jvp`` with one tangent (all ones: what a derivative costs
-regardless of the number of parameters), (b') the value and gradient of ``q . g`` (g fixed, random) in reverse mode
-(``gradient="reverse"``, the discrete adjoint) and (c) the PyMC ``logp`` + ``dlogp`` of
-the whole model (the Op, the Gaussian terms and the isotropic ICL term), each the
+For each shipped triaxial scene (models/rockfill_triaxial.toml, cambria_triaxial.toml)
+and the joint scene (models/joint_rockfill.toml: the rockfill programme with B_lambda as a
+third channel, 11 free parameters, its PyMC model with the sieve curves): the wall time,
+after compilation, of (a) the adaptive programme alone (forward, no derivative), (b) the
+programme with its Jacobian (``jax.jacfwd``, one tangent per free parameter), (b1)
+``jax.jvp`` with one tangent (all ones: what a derivative costs regardless of the number
+of parameters), (b') the value and gradient of ``q . g`` (g fixed, random) in reverse
+mode (``gradient="reverse"``, the discrete adjoint) and (c) the PyMC ``logp`` + ``dlogp``
+of the whole model (the Op, the Gaussian terms and the isotropic ICL term), each the
 median of repeats interleaved in one run, at the table 8.1 truth. Ratios (b)/(a),
-(b1)/(a), (b')/(a) and (c)/(b) are what to read on this shared machine. Also the compile times (first call).
+(b1)/(a), (b')/(a) and (c)/(b) are what to read on this shared machine. Also the
+compile times (first call).
 
-Output: reports/bench/triaxial_gradient.json. Usage: python benchmarks/triaxial_gradient.py
+Output: reports/bench/triaxial_gradient.json (the scenes run, merged into the file's
+earlier ones). Usage: python benchmarks/triaxial_gradient.py [SCENE ...]
 """
 
 from __future__ import annotations
 
+import json
 import statistics
 import sys
 import time
@@ -31,10 +36,12 @@ from bayesgran.constitutive import CAMBRIA_SAND, CHANGHE_ROCKFILL
 from bayesgran.constitutive.adaptive import simulate_programme_adaptive
 from bayesgran.inference import triaxial as tx
 from bayesgran.kinds import load_data
-from bayesgran.kinds.triaxial import triaxial_spec
+from bayesgran.inference.joint import build_joint_model
+from bayesgran.kinds.triaxial import _psd_block, triaxial_spec
 from bayesgran.scene import load_scene
 
-TRUTH = {"rockfill_triaxial": CHANGHE_ROCKFILL, "cambria_triaxial": CAMBRIA_SAND}
+TRUTH = {"rockfill_triaxial": CHANGHE_ROCKFILL, "cambria_triaxial": CAMBRIA_SAND,
+         "joint_rockfill": CHANGHE_ROCKFILL}
 REPEATS = 30
 
 
@@ -44,23 +51,28 @@ def _timed(fn, x):
     return time.perf_counter() - t
 
 
-def main():
-    results = {}
-    for name, truth in TRUTH.items():
+def main(names=None):
+    path = OUT_DIR / "triaxial_gradient.json"
+    results = json.loads(path.read_text()) if path.exists() else {}
+    for name in names or TRUTH:
+        truth = TRUTH[name]
         scene = load_scene(REPO / "models" / f"{name}.toml")
         spec = triaxial_spec(scene)
-        prog = tx.programme(*load_data(scene))
+        data = load_data(scene)
+        joint = scene.kind == "joint_triaxial_psd"
+        prog = tx.programme(data[0], data[1])
         x = np.array([getattr(truth, n) for n in spec.free_in_order])
 
         def forward(v, prog=prog, spec=spec):
-            r = simulate_programme_adaptive(tx.simulator._full_theta(v, spec), prog.p0, prog.e_init,
+            r = simulate_programme_adaptive(tx.simulator._full_theta(v, spec), prog.p0,
+                                            prog.e_init,
                                             prog.axial_strain, prog.drained, e1_eval=prog.e1,
                                             rtol=spec.rtol, atol=spec.atol,
                                             max_steps=spec.max_steps)
             return r.q, r.n_rhs
 
         fwd = jax.jit(forward)
-        jac = jax.jit(tx.make_simulator(prog, spec))
+        jac = jax.jit(tx.make_simulator(prog, spec, b_lambda=joint))
         ones = np.ones_like(x)
         jvp1 = jax.jit(lambda v, f=forward, t=ones: jax.jvp(lambda w: f(w)[0], (v,), (t,)))
         g = np.random.default_rng(0).standard_normal(prog.e1.shape)
@@ -73,7 +85,11 @@ def main():
             return jax.numpy.sum(r.q * g)
 
         rev = jax.jit(jax.value_and_grad(reverse))
-        model = tx.build_triaxial_model(prog, spec)
+        if joint:
+            model = build_joint_model(prog, spec, data[2], _psd_block(scene),
+                                      str(scene.psd_path))[0]
+        else:
+            model = tx.build_triaxial_model(prog, spec)
         # one function for both, as NUTS evaluates them (one simulation per call)
         logp_dlogp = model.compile_fn([model.logp(), model.dlogp()])
         point = model.initial_point()
@@ -118,8 +134,8 @@ def main():
               f"({results[name]['reverse_gradient_over_forward']:.1f}x), "
               f"PyMC logp+dlogp {1e3 * med['pymc_logp_dlogp']:.2f} ms; compile "
               f"{compile_s['jacobian']:.1f} s")
-    print(f"wrote {write_json(OUT_DIR / 'triaxial_gradient.json', results)}")
+    print(f"wrote {write_json(path, results)}")
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])
