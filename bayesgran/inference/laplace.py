@@ -291,22 +291,31 @@ def laplace_psis(model, sampler, start_values: Mapping[str, float] | None = None
     if not pareto_k <= PARETO_K_MAX:
         return None, info
     chosen = rng.choice(n, size=n, p=weights)
-    kept = x[chosen]
+    # resampling repeats proposals (about half of them on the rockfill scene): the
+    # variables and the pointwise log-likelihood (a simulation each) are computed once
+    # per distinct proposal and repeated
+    unique, repeat = np.unique(chosen, return_inverse=True)
     names = [v.name for v in model.free_RVs + model.deterministics]
     # the variables as functions of the (unconstrained) values, not of the random
     # variables, which would draw from the prior
     values = model.compile_fn(model.replace_rvs_by_values([model[nm] for nm in names]),
                               inputs=model.value_vars, on_unused_input="ignore",
                               point_fn=True)
-    draws = [values(point(v)) for v in kept]
-    posterior = {nm: np.stack([d[i] for d in draws]).reshape(
-        (sampler.chains, sampler.draws) + np.shape(draws[0][i]))
-        for i, nm in enumerate(names)}
-    dims = {nm: list(model.named_vars_to_dims[nm]) for nm in names
-            if nm in model.named_vars_to_dims}
-    idata = az.from_dict(posterior=posterior, dims=dims,
-                         coords={k: list(v) for k, v in model.coords.items()},
+    draws = [values(point(v)) for v in x[unique]]
+    dims = {nm: list(dm) for nm, dm in model.named_vars_to_dims.items()}
+    coords = {k: list(v) for k, v in model.coords.items()}
+    distinct = az.from_dict(posterior={nm: np.stack([d[i] for d in draws])[None]
+                                       for i, nm in enumerate(names)},
+                            dims=dims, coords=coords)
+    pm.compute_log_likelihood(distinct, model=model, progressbar=False)
+
+    def resampled(group):
+        return {k: v.values[0][repeat].reshape((sampler.chains, sampler.draws) + v.shape[2:])
+                for k, v in group.data_vars.items()}
+
+    idata = az.from_dict(posterior=resampled(distinct.posterior),
+                         log_likelihood=resampled(distinct.log_likelihood), dims=dims,
+                         coords=coords,
                          sample_stats={"proposal": chosen.reshape(sampler.chains,
                                                                   sampler.draws)})
-    pm.compute_log_likelihood(idata, model=model, progressbar=False)
     return idata, info
