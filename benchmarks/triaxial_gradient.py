@@ -8,10 +8,11 @@ programme with its Jacobian (``jax.jacfwd``, one tangent per free parameter), (b
 ``jax.jvp`` with one tangent (all ones: what a derivative costs regardless of the number
 of parameters), (b') the value and gradient of ``q . g`` (g fixed, random) in reverse
 mode (``gradient="reverse"``, the discrete adjoint) and (c) the PyMC ``logp`` + ``dlogp``
-of the whole model (the Op, the Gaussian terms and the isotropic ICL term), each the
-median of repeats interleaved in one run, at the table 8.1 truth. Ratios (b)/(a),
-(b1)/(a), (b')/(a) and (c)/(b) are what to read on this shared machine. Also the
-compile times (first call).
+of the whole model (the value Op, the Gaussian terms and the isotropic ICL term, and the
+gradient through the reverse-mode VJP Op: what NUTS and the Laplace start evaluate),
+each the median of repeats interleaved in one run, at the table 8.1 truth. Ratios
+(b)/(a), (b1)/(a), (b')/(a), (c)/(a) and (c)/(b) are what to read on this shared
+machine. Also the compile times (first call).
 
 Output: reports/bench/triaxial_gradient.json (the scenes run, merged into the file's
 earlier ones). Usage: python benchmarks/triaxial_gradient.py [SCENE ...]
@@ -125,6 +126,7 @@ def main(names=None):
                                                           / med["forward"]),
                          "reverse_gradient_over_forward": (med["reverse_gradient"]
                                                            / med["forward"]),
+                         "pymc_over_forward": med["pymc_logp_dlogp"] / med["forward"],
                          "pymc_over_jacobian": med["pymc_logp_dlogp"] / med["jacobian"]}
         print(f"{name}: {len(prog.names)} tests, {len(spec.free_in_order)} free, "
               f"forward {1e3 * med['forward']:.2f} ms, with Jacobian "
@@ -132,7 +134,8 @@ def main(names=None):
               f"one tangent {results[name]['jvp_one_tangent_over_forward']:.1f}x, "
               f"reverse gradient {1e3 * med['reverse_gradient']:.2f} ms "
               f"({results[name]['reverse_gradient_over_forward']:.1f}x), "
-              f"PyMC logp+dlogp {1e3 * med['pymc_logp_dlogp']:.2f} ms; compile "
+              f"PyMC logp+dlogp {1e3 * med['pymc_logp_dlogp']:.2f} ms "
+              f"({results[name]['pymc_over_forward']:.1f}x); compile "
               f"{compile_s['jacobian']:.1f} s")
     print(f"wrote {write_json(path, results)}")
 

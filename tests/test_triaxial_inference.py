@@ -107,6 +107,28 @@ def test_jacobian_matches_finite_differences():
 
 
 @pytest.mark.slow
+def test_reverse_mode_vjp_is_the_forward_mode_jacobian_transposed():
+    """make_vjp (the discrete adjoint, what the model's gradient uses) against J^T g of
+    make_simulator (forward mode) on the 2-test programme with 5 free parameters, and 0
+    (finite) where the step limit fails the simulation."""
+    import jax
+
+    prog = _small_programme()
+    spec = _spec(free=("G0", "lam", "M", "N", "H0"))
+    x = np.array([getattr(CHANGHE_ROCKFILL, n) for n in spec.free_in_order])
+    g = np.random.default_rng(1).normal(size=(2,) + prog.mask.shape)
+    y, failed, jac = (np.asarray(a) for a in jax.jit(tx.make_simulator(prog, spec))(x))
+    assert failed == 0
+    got = np.asarray(jax.jit(tx.simulator.make_vjp(prog, spec))(x, g))
+    want = np.tensordot(g, jac, axes=3)
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-9 * np.abs(want).max())
+    short = replace(spec, max_steps=5)
+    assert np.asarray(jax.jit(tx.make_value(prog, short))(x)[1]) > 0
+    np.testing.assert_array_equal(
+        np.asarray(jax.jit(tx.simulator.make_vjp(prog, short))(x, g)), np.zeros(x.size))
+
+
+@pytest.mark.slow
 def test_model_gradient_matches_finite_differences_of_logp():
     prog = _small_programme()
     model = tx.build_triaxial_model(prog, _spec(free=("G0", "M", "H0", "n")))

@@ -41,15 +41,21 @@ scheme on its accepted step sequence: the step-size decisions are under
     ``jacfwd`` is one batched forward pass with 12 tangents.
 ``gradient="reverse"``
     a ``jax.custom_vjp`` (``jax.grad`` / ``jax.vjp``; ``jvp`` raises): the forward pass
-    records the state at every accepted step and where each output point lies, and
-    :func:`_adjoint` pulls the cotangent back step by step (the discrete adjoint), at a
-    cost that does not grow with the number of parameters. Measured on the rockfill
-    programme (8 tests, 9 free parameters, 2-core machine, one run): forward 2.2 ms,
-    value + gradient 58 ms in reverse mode against 18 ms for ``jacfwd`` (26x and 8.5x).
-    Each derivative pass through the 6 stages of a step costs ~8x the step on XLA's
-    CPU backend (the rates are ~150 scalar operations, many divisions), and the
-    vmapped forward pass copies its tape on every step; so forward mode stays the
-    default until the model has many more parameters.
+    runs the tests' loops as one loop vectorised by hand and records every attempted
+    step (start state, step size, accepted) in row i of a tape, i the iteration, so
+    the tape is written in place (a ``vmap`` of per-test loops indexes it by a
+    batched counter and copies it every step: measured 26 ms against 2.2 ms for the
+    forward programme). :func:`_adjoint` pulls the cotangent back through the
+    accepted steps (the discrete adjoint), at a cost that does not grow with the
+    number of parameters: the steps of :data:`_CHUNK` rows linearised in one
+    vectorised call, their pullbacks applied to the state's cotangent row by row,
+    the parameters' share of all rows in one vectorised call. Measured on the
+    rockfill programme (8 tests, 9 free parameters, 55 rows, 2-core machine,
+    ``benchmarks/triaxial_gradient.py``, one run): value and gradient 5.4x the
+    forward programme, against 7.3x for ``jacfwd`` (and 28x for the per-step adjoint
+    it replaced). On XLA's CPU backend a row's pullback costs ~70 us against ~30 us
+    for a forward step: the cost is the number of small kernels per row, not
+    arithmetic.
 
 Counters in the result: ``n_rhs`` (right-hand-side evaluations, including the first
 one), ``n_accepted``, ``n_rejected``. This module imports JAX, with float64 on
@@ -176,15 +182,18 @@ def _event_state(y, h, q_mat, floor):
     return x_ev, y + h * (q_mat @ _powers(x_ev))
 
 
-def _solve(theta, e_s0, y0, p0, drained, ts, t_end, rtol, atol, max_steps, h_init, record):
-    """Integrate from ``y0`` (the start of shear) to ``t_end``, output at ``ts``.
+def _stepper(theta, e_s0, y0, p0, drained, ts, t_end, rtol, atol, max_steps, h_init, record):
+    """One test's integration from ``y0`` (the start of shear) to ``t_end``, output at
+    ``ts``, as ``(c0, cond, body, finish)`` of a loop ``while cond(c): c, att =
+    body(c, row)``.
 
-    Returns ``(out, status, n_rhs, n_accepted, n_rejected, liquefied, tape)``. With
-    ``record`` (static), ``tape = (ys, hs, s_out, x_out)``: the state at the start of
-    every accepted step (``ys[k]``, k = 0..n_accepted, the last one the final state),
-    its step size ``hs[k]``, and for every output point the step it lies in (``s_out``,
-    n_accepted for points holding the final state) and its fraction of that step
-    (``x_out``), all :func:`_adjoint` needs; else ``tape`` is None.
+    ``att = (y, h, accepted, liquefied)`` of the attempt: its start state, step size,
+    whether it was accepted and whether p crossed the liquefaction level within it.
+    ``row`` is the loop's iteration count; with ``record`` (static) every output point
+    remembers the row of the accepted step it lies in and its fraction of the step.
+    ``finish(c)`` returns ``(out, status, n_rhs, n_accepted, n_rejected, liquefied,
+    where)``: with ``record``, ``where = (s_out, x_out)`` (s_out -1 for points holding
+    the final state), all :func:`_adjoint` needs besides the attempts; else None.
     """
     n_out = ts.shape[0]
     one = jnp.ones_like(p0)
@@ -192,7 +201,7 @@ def _solve(theta, e_s0, y0, p0, drained, ts, t_end, rtol, atol, max_steps, h_ini
     f, f_det = _rhs(theta, e_s0, drained)
     floor = LIQUEFIED_P_RATIO * p0
 
-    def write(outs, t0, t1, y0, q_mat, h, step, accept):
+    def write(outs, t0, t1, y0, q_mat, h, row, accept):
         # every output point in (t0, t1] of an accepted step, from its continuous
         # extension: one masked pass over all points (no inner loop, which vmap would
         # turn into a select of the whole buffer per iteration)
@@ -201,25 +210,23 @@ def _solve(theta, e_s0, y0, p0, drained, ts, t_end, rtol, atol, max_steps, h_ini
         x = jnp.clip((ts - t0) / jnp.where(h > 0, h, 1.0), 0.0, 1.0)
         o = jnp.where(sel[:, None], y0 + h * (_powers(x).T @ q_mat.T), o)
         if record:
-            s, xs = jnp.where(sel, step, s), jnp.where(sel, x, xs)
+            s, xs = jnp.where(sel, row, s), jnp.where(sel, x, xs)
         return o, s, xs
 
     zero = jnp.zeros_like(p0)
     f0, sign0 = f_det(y0)
-    tape_out = (jnp.zeros(n_out, jnp.int32), jnp.zeros(n_out)) if record else (None, None)
-    outs0 = (jnp.zeros((n_out, 6)) + y0, *tape_out)     # points at e1 = 0 hold y0
-    steps = ((jnp.zeros((max_steps + 1 + _CHUNK, 6)).at[0].set(y0),
-              jnp.zeros(max_steps + _CHUNK))
-             if record else (None, None))
+    where0 = (jnp.zeros(n_out, jnp.int32), jnp.zeros(n_out)) if record else (None, None)
+    outs0 = (jnp.zeros((n_out, 6)) + y0, *where0)     # points at e1 = 0 hold y0
 
     # carry: t, y, f, h, err_prev, (out, s_out, x_out), t_done, n_acc, n_rej, n_rhs,
-    # status, rejected_last, liquefied, (ys, hs)
+    # status, rejected_last, liquefied, sign of the drainage determinant at y0
     def cond(c):
         t, n_acc, n_rej, status = c[0], c[7], c[8], c[10]
         return (t < t_end) & (status == 0) & (n_acc + n_rej < max_steps)
 
-    def body(c):
-        t, y, fy, h, err_prev, outs, t_done, n_acc, n_rej, n_rhs, status, rej_last, _, steps = c
+    def body(c, row):
+        (t, y, fy, h, err_prev, outs, t_done, n_acc, n_rej, n_rhs, status, rej_last, _,
+         sign0) = c
         last = t + h >= t_end
         h = jnp.where(last, t_end - t, h)
         ks, y_new = _stages(f, y, fy, h)
@@ -244,35 +251,87 @@ def _solve(theta, e_s0, y0, p0, drained, ts, t_end, rtol, atol, max_steps, h_ini
         x_ev, y_ev = _event_state(y, h, q_mat, floor)
         t_ev = jnp.where(liq, t + x_ev * h, t_new)
         y_ev = jnp.where(liq, y_ev, y_new)
-        outs = write(outs, t, t_ev, y, q_mat, h, n_acc, accept)
-        if record:   # rejected attempts are overwritten by the next accepted one
-            steps = (steps[0].at[n_acc + 1].set(y_ev), steps[1].at[n_acc].set(h))
+        outs = write(outs, t, t_ev, y, q_mat, h, row, accept)
         tiny = (~accept) & (h_next < 1e-12 * t_end)
-        return (jnp.where(liq, t_end, jnp.where(accept, t_new, t)),  # liquefied: done
-                jnp.where(accept, y_ev, y),
-                jnp.where(accept, f_new, fy), h_next,
-                jnp.where(accept, jnp.maximum(err, 1e-4), err_prev),
-                outs, jnp.where(accept, t_ev, t_done),
-                n_acc + accept, n_rej + (~accept), n_rhs + 6,
-                jnp.where(tiny, 2, status), ~accept, liq, steps)
+        return ((jnp.where(liq, t_end, jnp.where(accept, t_new, t)),  # liquefied: done
+                 jnp.where(accept, y_ev, y),
+                 jnp.where(accept, f_new, fy), h_next,
+                 jnp.where(accept, jnp.maximum(err, 1e-4), err_prev),
+                 outs, jnp.where(accept, t_ev, t_done),
+                 n_acc + accept, n_rej + (~accept), n_rhs + 6,
+                 jnp.where(tiny, 2, status), ~accept, liq, sign0),
+                (y, h, accept, liq))
 
     c0 = (zero, y0, f0, h_init, jnp.asarray(1e-4), outs0, zero, jnp.int32(0),
           jnp.int32(0), jnp.int32(1), jnp.int32(0), jnp.asarray(False), jnp.asarray(False),
-          steps)
-    (t, y, _, _, _, (out, s_out, x_out), t_done, n_acc, n_rej, n_rhs, status, _, liquefied,
-     steps) = jax.lax.while_loop(cond, body, c0)
-    status = jnp.where((status == 0) & (t < t_end), 1, status)
-    frozen = ts > t_done                                # after a failure or the event
-    out = jnp.where(frozen[:, None], y, out)
-    tape = (steps[0], steps[1], jnp.where(frozen, n_acc, s_out), x_out) if record else None
-    return out, status, n_rhs, n_acc, n_rej, liquefied, tape
+          sign0)
+
+    def finish(c):
+        (t, y, _, _, _, (out, s_out, x_out), t_done, n_acc, n_rej, n_rhs, status, _,
+         liquefied, _) = c
+        status = jnp.where((status == 0) & (t < t_end), 1, status)
+        frozen = ts > t_done                            # after a failure or the event
+        out = jnp.where(frozen[:, None], y, out)
+        where = (jnp.where(frozen, -1, s_out), x_out) if record else None
+        return out, status, n_rhs, n_acc, n_rej, liquefied, where
+
+    return c0, cond, body, finish
+
+
+def _solve(theta, e_s0, y0, p0, drained, ts, t_end, rtol, atol, max_steps, h_init):
+    """:func:`_stepper`'s loop for one test (differentiable in forward mode): ``(out,
+    status, n_rhs, n_accepted, n_rejected, liquefied)``."""
+    c0, cond, body, finish = _stepper(theta, e_s0, y0, p0, drained, ts, t_end, rtol, atol,
+                                      max_steps, h_init, record=False)
+    return finish(jax.lax.while_loop(cond, lambda c: body(c, 0)[0], c0))[:-1]
+
+
+def _solve_recorded(theta, e_s0, y0, p0, drained, ts, t_end, rtol, atol, max_steps,
+                    h_init):
+    """:func:`_stepper`'s loops for all tests of a programme (leading axis) in one
+    ``while_loop`` vectorised by hand, recording every attempt in row ``i`` (the
+    iteration, the same for all tests, so each row is written in place: a ``vmap`` of
+    per-test loops would index its tape by a batched counter and copy it every step).
+
+    Returns the outputs of ``finish`` (tests axis first) and the tape ``(n_rows, ys,
+    hs, steps, liqs, s_out, x_out)``: rows ``< n_rows`` of the attempts' start states
+    (rows, tests, 6), step sizes, ``steps`` (attempt accepted while the test was
+    running) and ``liqs`` (that step liquefied).
+    """
+    args = (e_s0, y0, p0, drained, ts, t_end, h_init)
+
+    def parts(a):           # one test's (c0, cond, body, finish)
+        e, y, p, d, t, te, h = a
+        return _stepper(theta, e, y, p, d, t, te, rtol, atol, max_steps, h, record=True)
+
+    running = jax.vmap(lambda a, c: parts(a)[1](c))
+    bodies = jax.vmap(lambda a, c, row: parts(a)[2](c, row), in_axes=(0, 0, None))
+    n_tests = y0.shape[0]
+    n = max_steps + _CHUNK                     # whole chunks for the adjoint
+    tape0 = (jnp.zeros((n, n_tests, 6)), jnp.zeros((n, n_tests)), jnp.zeros((n, n_tests), bool),
+             jnp.zeros((n, n_tests), bool))
+
+    def body(s):
+        c, i, tape = s
+        run = running(args, c)
+        new, (y, h, accept, liq) = bodies(args, c, i)
+        c = jax.tree_util.tree_map(
+            lambda n, o: jnp.where(run.reshape(run.shape + (1,) * (n.ndim - 1)), n, o), new, c)
+        rows = (y, h, run & accept, run & liq)
+        return c, i + 1, tuple(t.at[i].set(r) for t, r in zip(tape, rows))
+
+    c0 = jax.vmap(lambda a: parts(a)[0])(args)
+    c, n_rows, tape = jax.lax.while_loop(lambda s: jnp.any(running(args, s[0])), body,
+                                         (c0, jnp.int32(0), tape0))
+    *out, (s_out, x_out) = jax.vmap(lambda a, c: parts(a)[3](c))(args, c)
+    return tuple(out), (n_rows, *tape, s_out, x_out)
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
 def _integrate(max_steps, theta_vec, e_s0, y0, p0, drained, ts, t_end, rtol, atol, h_init):
-    """:func:`_solve` for a programme (leading axis: tests; theta_vec (12,) and the
-    tolerances shared, ``drained`` as 0./1.) as a function of (theta_vec, e_s0, y0)
-    with a reverse-mode derivative (:func:`_adjoint`). Returns ``(out, status, n_rhs,
+    """:func:`_solve_recorded` (leading axis: tests; theta_vec (12,) and the tolerances
+    shared, ``drained`` as 0./1.) as a function of (theta_vec, e_s0, y0) with a
+    reverse-mode derivative (:func:`_adjoint`). Returns ``(out, status, n_rhs,
     n_accepted, n_rejected, liquefied)``, each with the tests axis first."""
     return _integrate_fwd(max_steps, theta_vec, e_s0, y0, p0, drained, ts, t_end, rtol,
                           atol, h_init)[0]
@@ -280,111 +339,106 @@ def _integrate(max_steps, theta_vec, e_s0, y0, p0, drained, ts, t_end, rtol, ato
 
 def _integrate_fwd(max_steps, theta_vec, e_s0, y0, p0, drained, ts, t_end, rtol, atol,
                    h_init):
-    theta = Params(*theta_vec)
-    run = jax.vmap(lambda e, y, p, d, t, te, h: _solve(theta, e, y, p, d > 0.5, t, te, rtol,
-                                                       atol, max_steps, h, record=True))
-    *primal, tape = run(e_s0, y0, p0, drained, ts, t_end, h_init)
-    return tuple(primal), (theta_vec, e_s0, p0, drained, tape, primal[1], primal[3],
-                           primal[5], (ts, t_end, rtol, atol, h_init))
+    primal, tape = _solve_recorded(Params(*theta_vec), e_s0, y0, p0, drained > 0.5, ts,
+                                   t_end, rtol, atol, max_steps, h_init)
+    return primal, (theta_vec, e_s0, p0, drained, tape, primal[1],
+                    (ts, t_end, rtol, atol, h_init))
 
 
-_CHUNK = 32
-"""Accepted steps linearised together by :func:`_adjoint` (one vectorised call)."""
-_MOVING = np.array([0, 1, 4, 5])
-"""The state components the rates depend on (p, q, e, W_p); the strains only add up."""
-_STILL = np.array([2, 3])
+_CHUNK = 64
+"""Tape rows linearised together by :func:`_adjoint` (one vectorised call)."""
 
 
-def _step_map(y, theta_vec, e_s0, drained, floor, h, g_sum, g_pow, liq):
-    """One accepted step as the adjoint sees it: ``(y_next, s)`` with ``y_next`` the
-    5th-order solution (the event state on a liquefying step) and ``s = g_sum . y + h
-    sum(Q * g_pow)`` the step's output points' share of ``g . outputs``."""
+def _step_map(y, k1, theta_vec, e_s0, drained, floor, h, g_sum, g_pow, liq):
+    """One accepted step as the adjoint sees it, from its start state ``y`` and first
+    stage ``k1 = f(y)`` (the previous step's last, FSAL): ``(y_next, k7, s)`` with
+    ``y_next`` the 5th-order solution (the event state on a liquefying step), ``k7 =
+    f(5th-order solution)`` and ``s = g_sum . y + h sum(Q * g_pow)`` the step's output
+    points' share of ``g . outputs``."""
     f, _ = _rhs(Params(*theta_vec), e_s0, drained)
-    ks, y_new = _stages(f, y, f(y), h)
-    q_mat = jnp.stack(ks + [f(y_new)]).T @ jnp.asarray(_P)
+    ks, y_new = _stages(f, y, k1, h)
+    k7 = f(y_new)
+    q_mat = jnp.stack(ks + [k7]).T @ jnp.asarray(_P)
     y_next = jnp.where(liq, _event_state(y, h, q_mat, floor)[1], y_new)
-    return y_next, g_sum @ y + h * jnp.sum(q_mat * g_pow)
-
-
-def _chunk_adjoint(c_idx, lam, theta_vec, e_s0, p0, drained, tape, n_acc, liquefied, g_out):
-    """One test's adjoint over the accepted steps ``c_idx * _CHUNK ...`` (see
-    :func:`_adjoint`): ``lam`` the cotangent of the state after the chunk. Returns the
-    cotangent of the state at its start and the chunk's share of the cotangents of
-    theta_vec and e_s0."""
-    ys, hs, s_out, x_out = tape
-    floor = LIQUEFIED_P_RATIO * p0
-    k = c_idx * _CHUNK + jnp.arange(_CHUNK)
-    valid = k < n_acc
-    onehot = ((s_out[None, :] == k[:, None]) & valid[:, None]).astype(g_out.dtype)
-    g_sum = onehot @ g_out                                           # (chunk, 6)
-    g_pow = jnp.einsum("kj,ji,jm->kim", onehot, g_out, jax.vmap(_powers)(x_out))
-    y_k = jax.lax.dynamic_slice_in_dim(ys, c_idx * _CHUNK, _CHUNK)
-    h_k = jax.lax.dynamic_slice_in_dim(hs, c_idx * _CHUNK, _CHUNK)
-    liq = liquefied & (k == n_acc - 1)
-
-    def step_map(y, tv, e, h, gs, gp, lq):
-        return _step_map(y, tv, e, drained > 0.5, floor, h, gs, gp, lq)
-
-    def moving_jacobian(y, h, gs, gp, lq):             # (7, 4): rows y_next and s
-        def of_moving(z):
-            y_next, s = step_map(y.at[_MOVING].set(z), theta_vec, e_s0, h, gs, gp, lq)
-            return jnp.concatenate([y_next, s[None]])
-        return jax.jacfwd(of_moving)(y[_MOVING])
-
-    def parameter_share(y, h, gs, gp, lq, lam_next):
-        def of_params(tv, e):
-            y_next, s = step_map(y, tv, e, h, gs, gp, lq)
-            return lam_next @ y_next + s
-        return jax.grad(of_params, argnums=(0, 1))(theta_vec, e_s0)
-
-    jac = jax.vmap(moving_jacobian)(y_k, h_k, g_sum, g_pow, liq)
-
-    def back(i, carry):                                 # step j = chunk - 1 - i
-        lam, lams = carry
-        j = _CHUNK - 1 - i
-        new = jnp.zeros(6).at[_MOVING].set(jac[j, :6].T @ lam + jac[j, 6])
-        new = new.at[_STILL].set(lam[_STILL] + g_sum[j, _STILL])
-        return jnp.where(valid[j], new, lam), lams.at[j].set(lam)
-
-    lam, lam_next = jax.lax.fori_loop(0, _CHUNK, back, (lam, jnp.zeros((_CHUNK, 6))))
-    d_theta, d_e = jax.vmap(parameter_share)(y_k, h_k, g_sum, g_pow, liq, lam_next)
-    return (lam, jnp.sum(jnp.where(valid[:, None], d_theta, 0.0), axis=0),
-            jnp.sum(jnp.where(valid, d_e, 0.0)))
+    return y_next, k7, g_sum @ y + h * jnp.sum(q_mat * g_pow)
 
 
 def _adjoint(max_steps, res, cts):
     """The discrete adjoint of the accepted step sequence of every test.
 
-    Step k maps its start state ``y_k`` to ``y_{k+1}`` and its output points to the
-    continuous extension ``y_k + h_k Q_k(y_k) P(x)`` (:func:`_step_map`). With ``lam_k``
-    the cotangent of ``y_k``: ``lam_N`` collects the output points holding the final
-    state, ``lam_k = A_k^T lam_{k+1} + ds_k/dy_k`` (``A_k = dy_{k+1}/dy_k``), and the
-    parameters' cotangent sums ``(dy_{k+1}/dtheta)^T lam_{k+1} + ds_k/dtheta``. The
-    steps are taken :data:`_CHUNK` at a time, last chunk first, the same chunk of every
-    test together: ``A_k`` of the chunk by forward mode in the 4 components the rates
-    depend on (the strain columns of A are the identity), all steps in one vectorised
-    call; the short recursion; then one vectorised ``vjp`` for the parameters. The
-    step sizes are constants (as under ``stop_gradient`` in forward mode), so this is
-    the exact derivative of the discrete scheme, the one ``jax.jacfwd`` of
-    :func:`simulate_programme_adaptive` gives. Zero for a test whose simulation failed
-    (status != 0).
+    Step k maps its start state ``y_k`` and first stage ``k1_k = f(y_k)`` to
+    ``(y_{k+1}, k1_{k+1})`` and its output points to the continuous extension ``y_k +
+    h_k Q_k P(x)`` (:func:`_step_map`). With ``lam_k`` the cotangent of ``(y_k, k1_k)``:
+    ``lam_N`` collects the output points holding the final state, ``lam_k`` is the
+    step's pullback of ``lam_{k+1}`` plus its outputs' share, and the parameters'
+    cotangent sums the pullbacks' parameter parts; finally ``k1_0 = f(y_0)`` is pulled
+    back into ``y_0``. The tape rows are taken :data:`_CHUNK` at a time, last chunk
+    first: the steps of a chunk (all tests) are linearised in one vectorised call, the
+    recursion applies their pullbacks to the state's cotangent row by row (a test's
+    rejected or finished rows leave it as it is), then the parameter parts of all rows
+    in one vectorised call again (XLA's CPU loop fusions would recompute a row's
+    shared cotangent chain once per parameter). The step sizes are constants (as
+    under ``stop_gradient`` in forward mode), so this is the exact derivative of the
+    discrete scheme, the one ``jax.jacfwd`` of :func:`simulate_programme_adaptive`
+    gives. Zero for a test whose simulation failed (status != 0).
     """
-    theta_vec, e_s0, p0, drained, tape, status, n_acc, liquefied, zeros = res
+    theta_vec, e_s0, p0, drained, tape, status, zeros = res
+    n_rows, ys, hs, steps, liqs, s_out, x_out = tape
     g_out = cts[0]
-    s_out = tape[2]
-    lam_end = jnp.sum(jnp.where((s_out == n_acc[:, None])[..., None], g_out, 0.0), axis=1)
-    per_test = jax.vmap(_chunk_adjoint, in_axes=(None, 0, None, 0, 0, 0, 0, 0, 0, 0))
+    lam_end = jnp.sum(jnp.where((s_out == -1)[..., None], g_out, 0.0), axis=1)
+    # each point's cotangent times its powers of x: (tests, points, 6, 4)
+    g_pow_point = g_out[..., None] * jax.vmap(jax.vmap(_powers))(x_out)[..., None, :]
+    floor = LIQUEFIED_P_RATIO * p0
+
+    def rates(y, tv, e, d):
+        return _rhs(Params(*tv), e, d > 0.5)[0](y)
+
+    def linearise(y, h, g_sum, g_pow, liq, e, d, fl):      # one step of one test
+        return jax.vjp(lambda y_, k1, tv, e_: _step_map(y_, k1, tv, e_, d > 0.5, fl, h,
+                                                         g_sum, g_pow, liq),
+                       y, rates(y, theta_vec, e, d), theta_vec, e)[1]
+
+    # over (rows, tests); the tests' constants (e_s0, drained, floor) shared by the rows
+    linearise_rows = jax.vmap(jax.vmap(linearise), in_axes=(0,) * 5 + (None,) * 3)
+    pull_tests = jax.vmap(lambda pullback, lam, mu: pullback((lam, mu, jnp.ones(()))))
 
     def chunk(c):
-        c_idx, lam, g_theta, g_e = c
-        lam, d_theta, d_e = per_test(c_idx, lam, theta_vec, e_s0, p0, drained, tape, n_acc,
-                                     liquefied, g_out)
-        return c_idx - 1, lam, g_theta + d_theta, g_e + d_e
+        first, lam, mu, g_theta, g_e = c
+        rows = first + jnp.arange(_CHUNK)
+        onehot = (s_out[None] == rows[:, None, None]).astype(g_out.dtype)  # (R, tests, pts)
+        g_sum = jnp.einsum("rtj,tji->rti", onehot, g_out)
+        g_pow = jnp.einsum("rtj,tjim->rtim", onehot, g_pow_point)
+        take = lambda a: jax.lax.dynamic_slice_in_dim(a, first, _CHUNK)
+        pullbacks = linearise_rows(take(ys), take(hs), g_sum, g_pow, take(liqs), e_s0,
+                                   drained, floor)
+        step = take(steps)
 
-    c_last = (jnp.max(n_acc) - 1) // _CHUNK
-    _, lam, g_theta, g_e = jax.lax.while_loop(
+        def back(j, c):               # the cotangents of the state and k1 only
+            lam, mu, lams, mus = c
+            pullback = jax.tree_util.tree_map(lambda r: r[j], pullbacks)
+            d_y, d_k1 = pull_tests(pullback, lam, mu)[:2]
+            return (jnp.where(step[j][:, None], d_y, lam), jnp.where(step[j][:, None], d_k1, mu),
+                    lams.at[j].set(lam), mus.at[j].set(mu))
+
+        n = jnp.minimum(n_rows - first, _CHUNK)        # rows of this chunk, last first
+        zero = jnp.zeros((_CHUNK,) + lam.shape)
+        lam, mu, lams, mus = jax.lax.fori_loop(0, n, lambda k, c: back(n - 1 - k, c),
+                                               (lam, mu, zero, zero))
+        # the parameters' cotangents of all rows at once, from the cotangents after them
+        d_theta, d_e = jax.vmap(pull_tests)(pullbacks, lams, mus)[2:]
+        return (first - _CHUNK, lam, mu,
+                g_theta + jnp.sum(jnp.where(step[..., None], d_theta, 0.0), axis=0),
+                g_e + jnp.sum(jnp.where(step, d_e, 0.0), axis=0))
+
+    _, lam, mu, g_theta, g_e = jax.lax.while_loop(
         lambda c: c[0] >= 0, chunk,
-        (c_last, lam_end, jnp.zeros((n_acc.shape[0],) + theta_vec.shape), jnp.zeros_like(e_s0)))
+        (((n_rows - 1) // _CHUNK) * _CHUNK, lam_end, jnp.zeros_like(lam_end),
+         jnp.zeros((e_s0.shape[0],) + theta_vec.shape), jnp.zeros_like(e_s0)))
+    # k1_0 = f(y_0)
+    d_y0, d_theta0, d_e0 = jax.vmap(
+        lambda y, e, d, m: jax.vjp(lambda y_, tv, e_: rates(y_, tv, e_, d), y, theta_vec,
+                                   e)[1](m))(ys[0], e_s0, drained, mu)
+    lam, g_theta, g_e = lam + d_y0, g_theta + d_theta0, g_e + d_e0
     ok = status == 0
     g_theta = jnp.sum(jnp.where(ok[:, None], g_theta, 0.0), axis=0)
     return (g_theta, jnp.where(ok, g_e, 0.0), jnp.where(ok[:, None], lam, 0.0),
@@ -422,8 +476,8 @@ def _path(theta, p0, e_init, axial_strain, drained, e1_eval, rtol, atol, max_ste
     """One test, differentiable in forward mode."""
     p0, t_end, drained, ts, e_s0, y0, h_init = _start(theta, p0, e_init, axial_strain,
                                                        drained, e1_eval, h0)
-    *res, _ = _solve(theta, e_s0, y0, p0, drained, ts, t_end, jnp.asarray(rtol, jnp.float64),
-                     jnp.asarray(atol, jnp.float64), max_steps, h_init, False)
+    res = _solve(theta, e_s0, y0, p0, drained, ts, t_end, jnp.asarray(rtol, jnp.float64),
+                 jnp.asarray(atol, jnp.float64), max_steps, h_init)
     return _finish(ts, p0, drained, *res)
 
 

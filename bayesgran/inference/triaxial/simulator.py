@@ -39,18 +39,22 @@ def initial_void_ratios(prog: Programme, theta, xp=jnp):
     return xp.where(xp.logical_and(from_shear, possible), e_inv, e_given), possible
 
 
-def _simulate(prog: Programme, spec: TriaxialSpec, theta, e1):
+def _simulate(prog: Programme, spec: TriaxialSpec, theta, e1, gradient="forward"):
     """The adaptive paths of the programme at ``theta`` (a Params), output at ``e1``
-    (tests x points), with status 3 where the initial state is impossible."""
+    (tests x points), with status 3 where the initial state is impossible; gradient:
+    the derivative mode of :func:`simulate_programme_adaptive`."""
     e_init, possible = initial_void_ratios(prog, theta, jnp)
     r = simulate_programme_adaptive(theta, prog.p0, e_init, prog.axial_strain, prog.drained,
                                     e1_eval=e1, rtol=spec.rtol, atol=spec.atol,
-                                    max_steps=spec.max_steps)
+                                    max_steps=spec.max_steps, gradient=gradient)
     return r._replace(status=jnp.where(possible, r.status, 3))
 
 
-def make_forward(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
-    """The JAX function ``x -> (y, status)`` of the free parameters ``x`` (no gradient).
+def make_forward(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False,
+                 gradient: str = "forward"):
+    """The JAX function ``x -> (y, status)`` of the free parameters ``x``, differentiable
+    in forward mode (``gradient="forward"``) or reverse mode (``"reverse"``: the discrete
+    adjoint of :mod:`bayesgran.constitutive.adaptive`).
 
     ``y`` (2, tests, points): q (kPa) and the second channel (eps_v, or u in kPa) at
     the recorded axial strains, by the adaptive scheme of ``spec``; with ``b_lambda``,
@@ -64,7 +68,7 @@ def make_forward(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
 
     def forward(x):
         theta = _full_theta(x, spec)
-        r = _simulate(prog, spec, theta, e1)
+        r = _simulate(prog, spec, theta, e1, gradient)
         channels = [r.q, jnp.where(drained[:, None], r.eps_v, r.u)]
         if b_lambda:
             channels.append(cm.breakage_index(r.w_p, theta.b, jnp))
@@ -92,6 +96,48 @@ def make_value(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
         return _flagged(*forward(x))
 
     return value
+
+
+def make_reverse_value(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
+    """:func:`make_value` differentiable in reverse mode (``jax.vjp``, ``jax.grad``):
+    the discrete adjoint, whose cost does not grow with the number of free parameters
+    (value and ``J^T g`` about 5x the forward programme on the rockfill programme,
+    against 8x for ``J`` by forward mode). The cotangent of x is 0 where a simulation
+    failed, and its non-finite entries 0 (as :func:`make_simulator`'s ``J``). Its
+    value alone costs more than :func:`make_value`'s (the forward pass records its
+    steps for the adjoint)."""
+    forward = make_forward(prog, spec, b_lambda, gradient="reverse")
+
+    def flagged(x):
+        return _flagged(*forward(x))
+
+    @jax.custom_vjp
+    def value(x):
+        return flagged(x)
+
+    def fwd(x):
+        out, pull = jax.vjp(flagged, x)
+        return out, (pull, out[1])
+
+    def bwd(res, cts):
+        pull, failed = res
+        grad = pull((cts[0], jnp.zeros_like(failed)))[0]
+        return (jnp.where((failed == 0) & jnp.isfinite(grad), grad, 0.0),)
+
+    value.defvjp(fwd, bwd)
+    return value
+
+
+def make_vjp(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
+    """The JAX function ``(x, g) -> J^T g`` (n_free,) of :func:`make_value`'s ``y`` by
+    :func:`make_reverse_value`."""
+    value = make_reverse_value(prog, spec, b_lambda)
+
+    def vjp(x, g):
+        (_, failed), pull = jax.vjp(value, x)
+        return pull((g, jnp.zeros_like(failed)))[0]
+
+    return vjp
 
 
 def make_simulator(prog: Programme, spec: TriaxialSpec, b_lambda: bool = False):
