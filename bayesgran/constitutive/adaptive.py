@@ -315,8 +315,8 @@ def _solve_recorded(theta, e_s0, y0, p0, drained, ts, t_end, rtol, atol, max_ste
         c, i, tape = s
         run = running(args, c)
         new, (y, h, accept, liq) = bodies(args, c, i)
-        c = jax.tree_util.tree_map(
-            lambda n, o: jnp.where(run.reshape(run.shape + (1,) * (n.ndim - 1)), n, o), new, c)
+        c = jax.tree_util.tree_map(   # finished tests keep their carry
+            lambda a, b: jnp.where(run.reshape(run.shape + (1,) * (a.ndim - 1)), a, b), new, c)
         rows = (y, h, run & accept, run & liq)
         return c, i + 1, tuple(t.at[i].set(r) for t, r in zip(tape, rows))
 
