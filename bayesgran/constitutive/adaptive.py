@@ -311,18 +311,17 @@ def _solve_recorded(theta, e_s0, y0, p0, drained, ts, t_end, rtol, atol, max_ste
     tape0 = (jnp.zeros((n, n_tests, 6)), jnp.zeros((n, n_tests)), jnp.zeros((n, n_tests), bool),
              jnp.zeros((n, n_tests), bool))
 
-    def body(s):
-        c, i, tape = s
-        run = running(args, c)
+    def body(s):                   # run: the tests still integrating (once per row)
+        c, run, i, tape = s
         new, (y, h, accept, liq) = bodies(args, c, i)
         c = jax.tree_util.tree_map(   # finished tests keep their carry
             lambda a, b: jnp.where(run.reshape(run.shape + (1,) * (a.ndim - 1)), a, b), new, c)
         rows = (y, h, run & accept, run & liq)
-        return c, i + 1, tuple(t.at[i].set(r) for t, r in zip(tape, rows))
+        return c, running(args, c), i + 1, tuple(t.at[i].set(r) for t, r in zip(tape, rows))
 
     c0 = jax.vmap(lambda a: parts(a)[0])(args)
-    c, n_rows, tape = jax.lax.while_loop(lambda s: jnp.any(running(args, s[0])), body,
-                                         (c0, jnp.int32(0), tape0))
+    c, _, n_rows, tape = jax.lax.while_loop(lambda s: jnp.any(s[1]), body,
+                                            (c0, running(args, c0), jnp.int32(0), tape0))
     *out, (s_out, x_out) = jax.vmap(lambda a, c: parts(a)[3](c))(args, c)
     return tuple(out), (n_rows, *tape, s_out, x_out)
 
