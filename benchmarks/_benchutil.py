@@ -141,24 +141,3 @@ def coverage_summary(merged: dict) -> dict:
         out[k] = {"coverage_90": c, "se": float(np.sqrt(c * (1 - c) / len(v))), "n": len(v)}
     return out
 
-
-def contraction_summary(rows) -> dict:
-    """Predicted against realised contraction of the designs' simulation checks
-    (``benchmarks/design_check_*.py``): per label (top, bottom) the means over the
-    truths of the predicted EIG and the realised ln(sd_before / sd_after), their
-    difference with its se, and the top candidate's lead over the bottom one."""
-    summary = {}
-    for label in ("top", "bottom"):
-        pred = np.array([r[label]["predicted_eig"] for r in rows])
-        real = np.array([r[label]["realised"] for r in rows])
-        summary[label] = {"predicted_mean": float(pred.mean()),
-                          "realised_mean": float(real.mean()),
-                          "realised_se": float(real.std(ddof=1) / np.sqrt(len(real))),
-                          "difference_mean": float((real - pred).mean()),
-                          "difference_se": float((real - pred).std(ddof=1)
-                                                 / np.sqrt(len(real)))}
-    gap = np.array([r["top"]["realised"] - r["bottom"]["realised"] for r in rows])
-    summary["top_minus_bottom_realised"] = {
-        "mean": float(gap.mean()), "se": float(gap.std(ddof=1) / np.sqrt(len(gap))),
-        "truths_where_top_contracts_more": int((gap > 0).sum()), "truths": len(gap)}
-    return summary

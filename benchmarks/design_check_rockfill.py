@@ -17,7 +17,8 @@ noise of ``data/make_triaxial.py``):
 
 The realised contraction is ``ln(sd_before / sd_after)`` of the predicted q over 200
 posterior draws (each simulated); for a Gaussian posterior its expectation is the EIG.
-Writes ``reports/bench/design_check_rockfill.json``.
+Writes ``reports/bench/design_check_rockfill.json`` and its report
+``reports/bench/design_check_rockfill/report.html`` after every truth.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _benchutil import contraction_summary
+from bayesgran.design.check import contraction_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "reports" / "bench"
@@ -148,12 +149,16 @@ def main(argv=None):
 
 
 def _write(rows, start, adapter, design):
+    from bayesgran.report.design import build_check_report
+
     result = {"seconds": round(time.perf_counter() - start, 1),
               "target": adapter.describe_prediction(design.prediction),
               "summary": contraction_summary(rows) if len(rows) > 1 else None,
               "truths": rows}
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "design_check_rockfill.json").write_text(json.dumps(result, indent=2) + "\n")
+    out = OUT / "design_check_rockfill.json"
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    build_check_report(out, OUT / "design_check_rockfill")
 
 
 if __name__ == "__main__":

@@ -17,7 +17,8 @@ The realised contraction of a candidate is ``ln(sd_before / sd_after)`` of ln
 sigma_n(10 mm) over the posterior draws; for a Gaussian posterior its expectation is
 the EIG. Writes ``reports/bench/design_check_weibull.json`` with, per truth, the
 predicted EIG of both candidates and their realised contraction, and the means over
-the truths with their standard errors.
+the truths with their standard errors, and its report
+``reports/bench/design_check_weibull/report.html``.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _benchutil import contraction_summary
+from bayesgran.design.check import contraction_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "reports" / "bench"
@@ -56,6 +57,7 @@ def main(argv=None):
     from bayesgran.design.plan import Belief, rank_candidates, read_candidates
     from bayesgran.inference.sampler import SamplerSettings
     from bayesgran.inference.strength import StrengthSpec, calibrate_weibull, simulate_crushing
+    from bayesgran.report.design import build_check_report
     from bayesgran.study.replicate import quiet_sampling
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -102,7 +104,9 @@ def main(argv=None):
     result = {"seconds": round(time.perf_counter() - start, 1), "target":
               f"ln sigma_n({TARGET_MM:g} mm)", "summary": summary, "truths": rows}
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "design_check_weibull.json").write_text(json.dumps(result, indent=2) + "\n")
+    out = OUT / "design_check_weibull.json"
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    build_check_report(out, OUT / "design_check_weibull")
     print(json.dumps(summary, indent=2))
 
 

@@ -4,20 +4,33 @@ Built from ``design.json`` alone. Sections: the ranking (expected information ga
 the target, its Monte Carlo se, cost and information per day), the greedy batches, and
 the two estimators against each other (EIG about all parameters, Laplace against nested
 Monte Carlo, with their rank correlation).
+
+:func:`build_check_report` reports a design's simulation check
+(``benchmarks/design_check_*.py``, :mod:`bayesgran.design.check`): per synthetic truth,
+the predicted EIG of the top- and the bottom-ranked candidate against the contraction
+of the target's posterior sd it realised.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from html import escape
 from pathlib import Path
 
 import numpy as np
 
+from ..design.check import contraction_summary
 from ..inference.store import atomic_write_text
-from ._html import Figures, Sections, cell, num, page, table
+from ._html import Figures, Sections, cell, num, page, seconds, table
 
-__all__ = ["build_design_report"]
+__all__ = ["build_design_report", "build_check_report"]
+
+ISSUE_TRUTHS = 10
+"""Truths the issue asks the simulation check for."""
+
+CHECK_COLOURS = {"top": "#2c7fb8", "bottom": "#e08a00"}
+"""Colours of the top- and the bottom-ranked candidate in the check's figure."""
 
 
 def _ranking_figure(rows, target):
@@ -105,5 +118,165 @@ def build_design_report(design_json, out_dir=None, title: str | None = None) -> 
             f"{nested['inner']} inner draws; bias O(1/M) upward). Spearman rank correlation "
             f"over the {design.get('nested_reliable_candidates', len(rows))} candidates where "
             f"nested MC is a reference: {design['rank_correlation_laplace_nested']:.3f}.")]
+    body = f"<h1>{escape(title)}</h1>" + sections.contents() + "\n".join(parts)
+    return atomic_write_text(page(title, body), out_dir / "report.html")
+
+
+def _two_se(entry) -> float:
+    """Twice the predicted EIG's se of a candidate entry (0 when not given)."""
+    se = entry.get("predicted_eig_se")
+    return 2.0 * se if se is not None and math.isfinite(se) else 0.0
+
+
+def _legend_below(ax):
+    """The panel's legend under its x label, where it covers no point."""
+    ax.legend(fontsize=8, ncols=2, loc="upper center", bbox_to_anchor=(0.5, -0.14))
+
+
+def _contraction_panel(ax, rows):
+    """Realised against predicted contraction, one point per truth and candidate."""
+    values = [0.0]
+    for label, colour in CHECK_COLOURS.items():
+        pred = [r[label]["predicted_eig"] for r in rows]
+        real = [r[label]["realised"] for r in rows]
+        values += pred + real
+        ax.errorbar(pred, real, xerr=[_two_se(r[label]) for r in rows], fmt="o", ms=4,
+                    color=colour, ecolor=colour, label=f"{label}-ranked candidate")
+    pad = 0.05 * (max(values) - min(values))
+    lim = [min(values) - pad, max(values) + pad]
+    ax.plot(lim, lim, "k--", lw=0.8, label="realised = predicted")
+    ax.set_xlabel("predicted: Laplace EIG (nats; bars: 2 se)")
+    ax.set_ylabel("realised: ln(sd before / sd after) (nats)")
+    _legend_below(ax)
+
+
+def _lead_panel(ax, rows, lead):
+    """Per truth, the top candidate's realised (and predicted) lead over the bottom one,
+    and the mean realised lead with a 2-se bar."""
+    x = np.arange(1, len(rows) + 1)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.plot(x, [r["top"]["predicted_eig"] - r["bottom"]["predicted_eig"] for r in rows],
+            "D", ms=5, mfc="none", color="#7f7f7f", label="predicted, per truth")
+    ax.plot(x, [r["top"]["realised"] - r["bottom"]["realised"] for r in rows], "o", ms=4,
+            color="#31a354", label="realised, per truth")
+    se = lead["se"]
+    ax.errorbar([x[-1] + 1.5], [lead["mean"]], yerr=[2 * se] if math.isfinite(se) else None,
+                fmt="s", ms=6, color="k", capsize=3, label="mean realised (bar: 2 se)")
+    ax.set_xticks([*x, x[-1] + 1.5], [*map(str, x), "mean"], fontsize=8)
+    ax.set_xlabel("truth")
+    ax.set_ylabel("top minus bottom contraction (nats)")
+    _legend_below(ax)
+
+
+def _check_figure(rows, lead, target):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10.0, 4.4), layout="constrained")
+    ax, bx = fig.subplots(1, 2)
+    _contraction_panel(ax, rows)
+    _lead_panel(bx, rows, lead)
+    if target:
+        fig.suptitle(f"about {target}", fontsize=9)
+    return fig
+
+
+def _truth_cells(k, row):
+    """The cells of one truth: index, sd before, and per candidate name, predicted EIG
+    and realised contraction (the top's flagged where the bottom contracted more)."""
+    top, bottom = row["top"], row["bottom"]
+    behind = top["realised"] <= bottom["realised"]
+    return [cell(str(k), "name"), cell(num(row["sd_before"])),
+            cell(escape(top["candidate"]), "name"), cell(num(top["predicted_eig"])),
+            cell(num(top["realised"]), "flag" if behind else "",
+                 "the bottom-ranked candidate contracted more" if behind else ""),
+            cell(escape(bottom["candidate"]), "name"), cell(num(bottom["predicted_eig"])),
+            cell(num(bottom["realised"]))]
+
+
+def _plus_minus(mean, se) -> str:
+    """``mean ± se`` as the check's tables show it."""
+    return f"{num(mean)} &plusmn; {num(se)}"
+
+
+def _summary_part(summary) -> str:
+    """The means over the truths: a table per candidate and the top's lead."""
+    rows = [[cell(f"{label}-ranked", "name"), cell(num(s["predicted_mean"])),
+             cell(_plus_minus(s["realised_mean"], s["realised_se"])),
+             cell(_plus_minus(s["difference_mean"], s["difference_se"]))]
+            for label, s in ((k, summary[k]) for k in ("top", "bottom"))]
+    lead = summary["top_minus_bottom_realised"]
+    return (table(["candidate", "predicted mean (nats)", "realised mean &plusmn; se (nats)",
+                   "realised &minus; predicted &plusmn; se (nats)"], rows)
+            + f"<p>Top minus bottom realised contraction: {_plus_minus(lead['mean'], lead['se'])}"
+            f" nats. The top candidate contracts more in "
+            f"{lead['truths_where_top_contracts_more']} of {lead['truths']} truths.</p>")
+
+
+def _check_opening(result, n) -> str:
+    """What the check did, its target and time, and a note when truths are missing."""
+    target = f"Target: {escape(result['target'])}. " if result.get("target") else ""
+    time = f" in {seconds(result['seconds'])}" if result.get("seconds") is not None else ""
+    text = (f"<p>{target}{n} synthetic truths{time}. For each, a first programme is "
+            f"calibrated, the design ranks the candidates from that posterior, and the top- "
+            f"and the bottom-ranked candidate are each run on the truth (simulated) and the "
+            f"programme calibrated again. Predicted contraction: the Laplace EIG about the "
+            f"target; realised: ln(sd before / sd after) of the target over the posterior "
+            f"draws, whose expectation is the EIG for a Gaussian posterior.</p>")
+    if n < ISSUE_TRUTHS:
+        text += (f'<p class="note">{n} of the {ISSUE_TRUTHS} truths the issue asks for: the '
+                 f"run is incomplete or was cut short; the means and se are over these "
+                 f"{n}{' (an se needs two)' if n < 2 else ''}.</p>")
+    return text
+
+
+def build_check_report(check_json, out_dir=None, title: str | None = None) -> Path:
+    """Write ``report.html`` (and its figure) of a design's simulation check.
+
+    Parameters
+    ----------
+    check_json : path-like
+        The check's results (``benchmarks/design_check_*.py``): ``truths``, one row per
+        truth with ``sd_before`` and ``top`` and ``bottom`` dicts (``candidate``,
+        ``predicted_eig``, optional ``predicted_eig_se``, ``realised``); optional
+        ``target`` and ``seconds``.
+    out_dir : path-like, optional
+        Folder of ``report.html`` and ``figures/``; the JSON's folder by default.
+    title : str, optional
+        The page title; ``Design check: <JSON file stem>`` by default.
+
+    Returns
+    -------
+    Path
+        The written ``report.html``.
+
+    Notes
+    -----
+    The summary is computed from the rows by
+    :func:`~bayesgran.design.check.contraction_summary`, not read from the JSON.
+    """
+    path = Path(check_json)
+    result = json.loads(path.read_text(encoding="utf-8"))
+    out_dir = Path(out_dir) if out_dir is not None else path.parent
+    figs, sections = Figures(out_dir / "figures"), Sections()
+    rows = result["truths"]
+    summary = contraction_summary(rows)
+    title = title or f"Design check: {path.stem}"
+    truths = table(["truth", "sd before", "top candidate", "predicted (nats)",
+                    "realised (nats)", "bottom candidate", "predicted (nats)",
+                    "realised (nats)"],
+                   [_truth_cells(k, r) for k, r in enumerate(rows, 1)])
+    parts = [
+        _check_opening(result, len(rows)),
+        sections.h2("contraction", "Predicted against realised") + figs.embed(
+            "check", _check_figure(rows, summary["top_minus_bottom_realised"],
+                                   result.get("target")),
+            "Left: realised contraction of the target's posterior sd against the "
+            "predicted one (Laplace EIG), per truth, for the top- and the bottom-ranked "
+            "candidate; on the dashed line the estimator is exact. Right: per truth, how "
+            "much more the top candidate contracted than the bottom one (realised, and as "
+            "predicted), and the mean over the truths; above zero the top candidate "
+            "taught more."),
+        sections.h2("summary", "Summary") + _summary_part(summary),
+        sections.h2("truths", "Per truth") + truths]
     body = f"<h1>{escape(title)}</h1>" + sections.contents() + "\n".join(parts)
     return atomic_write_text(page(title, body), out_dir / "report.html")
