@@ -35,8 +35,8 @@ from typing import Callable
 import numpy as np
 from scipy.special import logsumexp
 
-__all__ = ["EIGEstimate", "INNER_ESS_MIN", "laplace_eig", "nested_mc_eig", "nested_mc_eig_gaussian",
-           "linear_gaussian_eig"]
+__all__ = ["EIGEstimate", "INNER_ESS_MIN", "laplace_eig", "nested_mc_eig",
+           "nested_mc_eig_gaussian", "linear_gaussian_eig"]
 
 
 @dataclass(frozen=True)

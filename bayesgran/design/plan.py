@@ -23,7 +23,9 @@ The candidates file (TOML)::
 A scene kind plans designs through its adapter (``SceneKind.design_adapter``):
 ``weibull`` scenes take ``crushing`` candidates (:mod:`~bayesgran.design.crushing`),
 ``triaxial`` scenes ``drained``, ``undrained`` and ``isotropic`` ones
-(:mod:`~bayesgran.design.triaxial`). The belief is the scene's prior, or with ``--from``
+(:mod:`~bayesgran.design.triaxial`), PSD scenes with ``[evolution]`` laws
+``compression`` ones, a new sample loaded to a load and sieved
+(:mod:`~bayesgran.design.evolution`). The belief is the scene's prior, or with ``--from``
 the posterior of a result of the scene, as draws in the log of the parameters. Each
 candidate gets its Laplace EIG about the target (nats, with its Monte Carlo se over the
 draws), and both estimators' EIG about all parameters (Laplace and nested Monte Carlo,
@@ -31,8 +33,8 @@ draws), and both estimators' EIG about all parameters (Laplace and nested Monte 
 reported over the candidates where nested Monte Carlo is a reference (median inner ESS
 at least :data:`~bayesgran.design.eig.INNER_ESS_MIN`: a test far more informative than
 the belief, e.g. a first triaxial test against a wide prior, has an EIG of tens of nats
-that no feasible inner sample reaches). Draws at which a candidate's simulation fails are left out of its averages and
-counted (``failed_draws``). The greedy batches add, one at a time, the candidate that
+that no feasible inner sample reaches). Draws at which a candidate's simulation fails
+are left out of its averages and counted (``failed_draws``). The greedy batches add, one at a time, the candidate that
 raises the batch's Laplace EIG most (independent tests: their Fisher informations add).
 """
 

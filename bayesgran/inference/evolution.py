@@ -43,7 +43,7 @@ from .psd_spec import EvolutionSpec, LawSpec, default_law_priors
 from .sieve import class_probabilities, grid_floor, sieve_arrays, simulate_passing
 
 __all__ = ["LawSpec", "EvolutionSpec", "series_loads", "build_series_model",
-           "calibrate_series", "law_values"]
+           "calibrate_series", "law_priors", "law_values"]
 
 _TARGETS = ("lambda_p", "kappa_p")
 _LAW_UNITS = {"a": "1", "b": "1", "c": "1", "r": "1/{}", "lambda_initial": "1",
@@ -106,25 +106,35 @@ def curve_rd(curves, source=None) -> np.ndarray:
     return rd.astype(float)
 
 
+def law_priors(law_spec: LawSpec, loads, source, prefix, rd=None):
+    """``(law, fixed, priors)`` of one PSD parameter's law: its fixed parameters
+    (:func:`_fixed`) and the prior specs of the free ones (the defaults of
+    :func:`default_law_priors` at the series' ``loads``, overridden by the scene's),
+    in the law's order."""
+    law = get_law(law_spec.law, prefix)
+    if law_spec.lambda_initial_from_rd and "lambda_initial" not in law.params:
+        raise SceneError(f"law '{law.name}' has no lambda_initial to take from RD", source,
+                         f"evolution.{prefix}.lambda_initial_from_rd")
+    defaults = default_law_priors(law.name, loads)
+    fixed = _fixed(law, law_spec, rd)
+    priors = {p: v for p, v in defaults.items() if p not in fixed}
+    for name, prior in law_spec.priors.items():
+        if name not in priors:
+            raise SceneError(f"law '{law.name}' has no free parameter '{name}'; free: "
+                             f"{list(priors)}", source, f"evolution.{prefix}.priors.{name}")
+        priors[name] = dict(prior)
+    return law, fixed, priors
+
+
 def _law_params(law_spec: LawSpec, loads, source, prefix, rd, group_index):
     """One law's parameters per curve: PyMC variables for the free ones, floats or
     per-curve arrays for the fixed ones (``lambda_initial`` from RD is per curve)."""
     import pymc as pm
 
-    law = get_law(law_spec.law, prefix)
-    if law_spec.lambda_initial_from_rd and "lambda_initial" not in law.params:
-        raise SceneError(f"law '{law.name}' has no lambda_initial to take from RD", source,
-                         f"evolution.{prefix}.lambda_initial_from_rd")
-    priors = default_law_priors(law.name, loads)
-    fixed = _fixed(law, law_spec, rd)
-    free = [p for p in priors if p not in fixed]
-    for name, prior in law_spec.priors.items():
-        if name not in free:
-            raise SceneError(f"law '{law.name}' has no free parameter '{name}'; free: {free}",
-                             source, f"evolution.{prefix}.priors.{name}")
-        priors[name] = dict(prior)
+    law, fixed, priors = law_priors(law_spec, loads, source, prefix, rd)
     dims = "group" if law_spec.per_group else None
-    rvs = {name: make_prior(f"{prefix}_{name}", priors[name], dims, source) for name in free}
+    rvs = {name: make_prior(f"{prefix}_{name}", prior, dims, source)
+           for name, prior in priors.items()}
     params = {**fixed, **{k: v[group_index] if law_spec.per_group else v
                           for k, v in rvs.items()}}
     if "ultimate_ratio" in rvs:

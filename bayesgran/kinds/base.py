@@ -99,8 +99,8 @@ class SceneKind:
 
     def design_adapter(self, scene, data):
         """The adapter of ``bayesgran design`` (:mod:`bayesgran.design.plan`) of the scene."""
-        raise SceneError(f"bayesgran design plans weibull and triaxial scenes, not "
-                         f"'{self.name}'", scene.path, "scene.kind")
+        raise SceneError(f"bayesgran design plans weibull, triaxial and PSD-series "
+                         f"scenes, not '{self.name}'", scene.path, "scene.kind")
 
     def recovery_adapter(self, scene, data):
         """The recovery-study adapter (:mod:`bayesgran.study.adapters`) of the scene."""

@@ -93,6 +93,17 @@ class PsdKind(SceneKind):
             models.append(model)
         return models
 
+    def design_adapter(self, scene, data):
+        """Series with evolution laws plan compression candidates
+        (:mod:`bayesgran.design.evolution`); a set of independent curves has no model of a
+        new curve to plan with."""
+        if scene.evolution is None:
+            raise SceneError("bayesgran design plans PSD scenes with [evolution] laws (a new "
+                             "sample loaded to a load and sieved); this scene's curves are "
+                             "independent", scene.path, "evolution")
+        from ..design.evolution import EvolutionDesign
+        return EvolutionDesign(scene, data)
+
     def calibrate(self, scene, data, sampler):
         from ..inference.calibrate import calibrate
         from ..inference.compare import compare_models, comparison_dataset
