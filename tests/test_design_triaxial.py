@@ -1,9 +1,12 @@
-"""Designs of constitutive programmes: the Fisher information of candidate isotropic and
-triaxial tests against finite differences of the closed-form ICL and of the forward
-simulation, and the ranking of a small candidates file on the rockfill scene."""
+"""Designs of constitutive programmes: the Fisher information of candidate isotropic,
+oedometer and triaxial tests against finite differences of the closed-form ICL, of the
+K0 compression line and of the forward simulation, and the ranking of small candidates
+files on the rockfill scene."""
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -14,8 +17,9 @@ pytest.importorskip("jax")
 
 from bayesgran.constitutive import model as cm  # noqa: E402
 from bayesgran.design.plan import Belief, rank_candidates, read_candidates  # noqa: E402
-from bayesgran.design.triaxial import (TriaxialCandidate, TriaxialDesign,  # noqa: E402
-                                       candidate_programme, iso_pressures)
+from bayesgran.design.triaxial import (ISO_P_MIN_KPA, TriaxialCandidate,  # noqa: E402
+                                       TriaxialDesign, candidate_programme, iso_pressures)
+from bayesgran.errors import SceneError  # noqa: E402
 from bayesgran.kinds import load_data  # noqa: E402
 from bayesgran.scene import load_scene  # noqa: E402
 
@@ -25,9 +29,11 @@ NOISE = {"sigma_q": np.float64(0.02), "sigma_eps_v": np.float64(0.03),
          "sigma_u": np.float64(0.03), "sigma_e": np.float64(0.002)}
 
 
-def _adapter():
+def _adapter(k0=None):
     scene = load_scene(SCENE)
-    return TriaxialDesign(scene, load_data(scene))
+    adapter = TriaxialDesign(scene, load_data(scene))
+    adapter.spec = dataclasses.replace(adapter.spec, k0=k0)  # None: Jaky's K0 from M
+    return adapter
 
 
 def _truth(adapter):
@@ -57,6 +63,124 @@ def test_isotropic_candidate_information_by_finite_differences_of_the_icl():
     assert ok["iso"].all()
     informed = {names[i] for i in np.nonzero(np.abs(want).sum(axis=0) > 0)[0]}
     assert informed == {"N", "lam"}  # the ICL depends on nothing else
+
+
+OED = TriaxialCandidate("oed", "oedometer", 20000.0, 0.35, points=12)
+
+
+def _oed_draws(adapter):
+    """The truth and two draws about it (log parameters)."""
+    rng = np.random.default_rng(3)
+    lx = np.log(_truth(adapter))
+    return np.vstack([lx, lx + 0.1 * rng.standard_normal((2, lx.size))])
+
+
+def _oed_closed_form(adapter, draws):
+    """NumPy ``ln x -> e`` of OED after its anchor, the anchor held at the ICL of e_init
+    at the draws' mean (K0: the spec's, or Jaky's from M)."""
+    names = list(adapter.parameters)
+
+    def theta(lx):
+        n, lam, m = (math.exp(lx[names.index(k)]) for k in ("N", "lam", "M"))
+        return n, lam, adapter.spec.k0 if adapter.spec.k0 is not None else cm.jaky_k0(m)
+
+    n, lam, k0 = theta(draws.mean(axis=0))
+    e_anchor = cm.icl_void_ratio(cm.k0_mean_stress(ISO_P_MIN_KPA, k0),
+                                 cm.icl_pressure(OED.e_init, n, lam), n, lam)
+
+    def e(lx):
+        n, lam, k0 = theta(lx)
+        return cm.oedometer_void_ratio(iso_pressures(OED)[1:], ISO_P_MIN_KPA, e_anchor, k0,
+                                       n, lam)
+
+    return e
+
+
+@pytest.mark.parametrize("k0, informed", [(None, {"N", "lam", "M"}), (0.45, {"N", "lam"})])
+def test_oedometer_candidate_information_by_finite_differences_of_the_k0_line(k0, informed):
+    """J' J / sigma_e^2 at three draws, J by central differences of the closed-form K0
+    line with the anchor held fixed; it informs N, lam and (through Jaky's K0) M only,
+    and not M when the spec fixes K0."""
+    adapter = _adapter(k0)
+    draws = _oed_draws(adapter)
+    e = _oed_closed_form(adapter, draws)
+    got, ok = adapter.fisher([OED], Belief(draws, {"noise": NOISE}))
+    assert ok["oed"].all()
+    names = list(adapter.parameters)
+    for s, lx in enumerate(draws):
+        j = _fd_jacobian(e, lx, h=1e-6)
+        want = j.T @ j / NOISE["sigma_e"] ** 2
+        np.testing.assert_allclose(got["oed"][s], want, rtol=1e-6, atol=1e-6 * want.max())
+        peak = np.abs(got["oed"][s]).max()
+        rows = np.abs(got["oed"][s]).max(axis=0)
+        assert {names[i] for i in np.nonzero(rows > 1e-12 * peak)[0]} == informed
+
+
+def test_oedometer_draw_whose_lcl_lies_below_the_anchor_fails():
+    """A draw with N so low that the anchor is above its LCL (the calibration's
+    ``oedometer_above_lcl``: -inf) is left out, in both estimators; the truth is not."""
+    adapter = _adapter()
+    lx = np.log(_truth(adapter))
+    low = lx.copy()
+    low[adapter.parameters.index("N")] -= 1.5
+    belief = Belief(np.vstack([lx, low]), {"noise": NOISE})
+    fisher, ok = adapter.fisher([OED], belief)
+    assert ok["oed"].tolist() == [True, False] and not fisher["oed"][1].any()
+    assert adapter._oed_draws(OED, belief, False)[1].tolist() == [True, False]
+
+
+def _write_candidates(tmp_path, design, *candidates):
+    path = tmp_path / "cands.toml"
+    path.write_text(f"[design]\n{design}\n" + "".join(
+        "[[candidate]]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in c.items())
+        for c in candidates), encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("cand, key, match", [
+    ({"e_init": 0.35}, "candidate[0].sigma_v_kPa", "must be a finite number > 0"),
+    ({"sigma_v_kPa": 40.0, "e_init": 0.35}, "candidate[0].sigma_v_kPa", "must exceed"),
+    ({"sigma_v_kPa": 4000.0, "e_init": 0.35, "points": 1}, "candidate[0].points",
+     "at least 2 points"),
+    ({"p0_kPa": 4000.0, "sigma_v_kPa": 4000.0, "e_init": 0.35}, "candidate[0]",
+     r"unknown keys \['p0_kPa'\] for a oedometer candidate")])
+def test_oedometer_candidates_file_names_the_broken_key(tmp_path, cand, key, match):
+    adapter = _adapter()
+    path = _write_candidates(tmp_path, "", {"kind": "oedometer", **cand})
+    with pytest.raises(SceneError, match=match) as err:
+        read_candidates(path, adapter)
+    assert err.value.key == key
+
+
+def test_oedometer_candidate_parses_and_describes_its_vertical_stress(tmp_path):
+    adapter = _adapter()
+    path = _write_candidates(tmp_path, "", {"name": "oed", "kind": "oedometer",
+                                            "sigma_v_kPa": 20000.0, "e_init": 0.35})
+    (c,) = read_candidates(path, adapter).candidates
+    assert (c.kind, c.p0_kPa, c.points) == ("oedometer", 20000.0, 15)
+    assert c.describe() == {"name": "oed", "kind": "oedometer", "sigma_v_kPa": 20000.0,
+                            "e_init": 0.35, "axial_strain": None, "points": 15}
+
+
+def test_oedometer_to_a_higher_stress_informs_more_and_nested_mc_agrees(tmp_path):
+    """Two oedometer candidates, 400 draws about the truth (sd 0.05 in ln x): the one to
+    20 MPa has at least the Laplace EIG of the one to 1 MPa, and each one's nested Monte
+    Carlo EIG (a reference here: inner ESS >= 10) is within 4 se of its Laplace EIG."""
+    adapter = _adapter()
+    path = _write_candidates(
+        tmp_path, "draws = 400\nnested_outer = 1000\nnested_inner = 400",
+        {"name": "1 MPa", "kind": "oedometer", "sigma_v_kPa": 1000.0, "e_init": 0.35},
+        {"name": "20 MPa", "kind": "oedometer", "sigma_v_kPa": 20000.0, "e_init": 0.35})
+    spec = read_candidates(path, adapter)
+    rng = np.random.default_rng(0)
+    draws = np.log(_truth(adapter)) + 0.05 * rng.standard_normal((400, len(adapter.parameters)))
+    table = rank_candidates(spec, adapter, Belief(draws, {"noise": NOISE}))
+    row = {r["name"]: r for r in table["candidates"]}
+    assert row["20 MPa"]["eig_all_laplace"] >= row["1 MPa"]["eig_all_laplace"] > 0.1
+    for r in row.values():
+        assert r["nested_reliable"] and r["failed_draws"] == 0
+        se = math.hypot(r["eig_all_nested_se"], r["eig_all_laplace_se"])
+        assert abs(r["eig_all_nested"] - r["eig_all_laplace"]) < 4 * se
 
 
 @pytest.mark.slow

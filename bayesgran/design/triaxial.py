@@ -1,6 +1,6 @@
 """Candidate tests of a constitutive programme: drained and undrained triaxial tests at a
-p0 and e_init, isotropic compression to a stress, for the ch. 8 model of
-:mod:`bayesgran.inference.triaxial`.
+p0 and e_init, isotropic compression to a stress, oedometer (1D, K0) compression to a
+vertical stress, for the ch. 8 model of :mod:`bayesgran.inference.triaxial`.
 
 Coordinates: the log of the scene's free parameters (all positive), as in
 :func:`~bayesgran.inference.triaxial.identification`.
@@ -11,10 +11,17 @@ and a test's information is ``sum J' J / sd^2`` over its points and channels (q,
 eps_v or u), ``J = dy/d ln x``, with the scene's noise model: sd = sigma_channel times
 the test's largest |model value| (:func:`~bayesgran.inference.triaxial.model.channel_scales`;
 its dependence on x is left out, as in ``identification``). An isotropic test's points
-lie on the ICL in closed form, sd ``sigma_e``. The noise sds are held at the belief's
-means (the posterior's, or the prior's), in both estimators: the EIG is about the
-model's parameters given the noise level. With ``"ar1"`` residuals the Jacobian is
-whitened by the AR(1) conditionals at the belief's mean correlation lengths.
+lie on the ICL in closed form, sd ``sigma_e``; so do an oedometer test's points after the
+first (its anchor), on the ICL in the K0 mean stress
+(:func:`~bayesgran.constitutive.model.oedometer_void_ratio`, K0 of
+:func:`~bayesgran.inference.triaxial.model.oedometer_k0`). The anchor's void ratio is
+held, for every draw, at its value on the ICL of e_init at the belief's mean: in a
+calibration it is observed, the same for every parameter value, so both estimators keep
+the calibration's likelihood. A draw at which the anchor lies on or above the LCL (a
+calibration's ``oedometer_above_lcl``) counts as a failed simulation. The noise sds are
+held at the belief's means (the posterior's, or the prior's), in both estimators: the
+EIG is about the model's parameters given the noise level. With ``"ar1"`` residuals the
+Jacobian is whitened by the AR(1) conditionals at the belief's mean correlation lengths.
 
 Nested Monte Carlo reuses one forward simulation of every candidate at each belief
 draw: an outcome is a draw's curves plus Gaussian noise, and p(outcome | theta_m) is
@@ -30,19 +37,24 @@ import numpy as np
 
 from ..errors import SceneError
 
-__all__ = ["TriaxialCandidate", "TriaxialDesign", "candidate_programme", "iso_pressures"]
+__all__ = ["COMPRESSION_KINDS", "TriaxialCandidate", "TriaxialDesign",
+           "candidate_programme", "iso_pressures"]
 
 ISO_P_MIN_KPA = 50.0
-"""The first pressure of a candidate isotropic test (kPa); its points are log-spaced
-from there to its largest pressure."""
+"""The first pressure of a candidate isotropic test, and the first vertical stress of a
+candidate oedometer test (kPa); its points are log-spaced from there to its largest."""
+
+COMPRESSION_KINDS = ("isotropic", "oedometer")
+"""The candidate kinds without shear (no axial strain; outcome the void ratio)."""
 
 
 @dataclass(frozen=True)
 class TriaxialCandidate:
     """A candidate test: ``kind`` drained or undrained (shear to ``axial_strain`` at
-    ``points`` equal steps after consolidation to ``p0_kPa``), or isotropic (``points``
-    pressures from :data:`ISO_P_MIN_KPA` to ``p0_kPa``); ``e_init`` the void ratio at
-    p = 0."""
+    ``points`` equal steps after consolidation to ``p0_kPa``), isotropic (``points``
+    pressures from :data:`ISO_P_MIN_KPA` to ``p0_kPa``) or oedometer (``points``
+    vertical stresses from :data:`ISO_P_MIN_KPA` to ``p0_kPa``, the candidates file's
+    ``sigma_v_kPa``); ``e_init`` the void ratio at p = 0. Stresses in kPa."""
 
     name: str
     kind: str
@@ -53,9 +65,11 @@ class TriaxialCandidate:
     cost_days: float | None = None
 
     def describe(self) -> dict:
-        return {"name": self.name, "kind": self.kind, "p0_kPa": self.p0_kPa,
+        stress = "sigma_v_kPa" if self.kind == "oedometer" else "p0_kPa"
+        return {"name": self.name, "kind": self.kind, stress: self.p0_kPa,
                 "e_init": self.e_init,
-                "axial_strain": self.axial_strain if self.kind != "isotropic" else None,
+                "axial_strain": (None if self.kind in COMPRESSION_KINDS
+                                 else self.axial_strain),
                 "points": self.points}
 
 
@@ -79,8 +93,19 @@ def candidate_programme(cands):
 
 
 def iso_pressures(c: TriaxialCandidate) -> np.ndarray:
-    """The pressures (kPa) of an isotropic candidate."""
+    """The pressures of an isotropic candidate, or the vertical stresses of an oedometer
+    one (kPa)."""
     return np.geomspace(ISO_P_MIN_KPA, c.p0_kPa, c.points)
+
+
+def _check_oedometer(c: TriaxialCandidate, src, where) -> None:
+    """SceneError unless an oedometer candidate loads past its anchor (the first point)."""
+    if c.p0_kPa <= ISO_P_MIN_KPA:
+        raise SceneError(f"must exceed the first vertical stress, {ISO_P_MIN_KPA:g} kPa, "
+                         f"got {c.p0_kPa:g}", src, f"{where}.sigma_v_kPa")
+    if c.points < 2:
+        raise SceneError("an oedometer candidate needs at least 2 points (the first is its "
+                         f"anchor), got {c.points}", src, f"{where}.points")
 
 
 class TriaxialDesign:
@@ -88,7 +113,8 @@ class TriaxialDesign:
 
     candidate_kinds = {"drained": {"p0_kPa", "e_init", "axial_strain", "points"},
                        "undrained": {"p0_kPa", "e_init", "axial_strain", "points"},
-                       "isotropic": {"p0_kPa", "e_init", "points"}}
+                       "isotropic": {"p0_kPa", "e_init", "points"},
+                       "oedometer": {"sigma_v_kPa", "e_init", "points"}}
 
     def __init__(self, scene, data):
         from ..kinds.triaxial import triaxial_spec
@@ -103,15 +129,20 @@ class TriaxialDesign:
         from .plan import number
 
         kind = raw["kind"]
-        return TriaxialCandidate(
+        shear = kind not in COMPRESSION_KINDS
+        stress = "sigma_v_kPa" if kind == "oedometer" else "p0_kPa"
+        cand = TriaxialCandidate(
             name=name, kind=kind,
-            p0_kPa=number(raw.get("p0_kPa"), src, f"{where}.p0_kPa"),
+            p0_kPa=number(raw.get(stress), src, f"{where}.{stress}"),
             e_init=number(raw.get("e_init"), src, f"{where}.e_init"),
-            axial_strain=(0.25 if kind == "isotropic" else number(
-                raw.get("axial_strain"), src, f"{where}.axial_strain", default=0.25)),
+            axial_strain=(number(raw.get("axial_strain"), src, f"{where}.axial_strain",
+                                 default=0.25) if shear else 0.25),
             points=number(raw.get("points"), src, f"{where}.points", integer=True,
-                          default=25 if kind != "isotropic" else 15),
+                          default=25 if shear else 15),
             cost_days=cost)
+        if kind == "oedometer":
+            _check_oedometer(cand, src, where)
+        return cand
 
     def parse_prediction(self, table, src, key) -> dict:
         """``{ name = "q", kind = "drained", p0_kPa, e_init, axial_strain }``: the
@@ -164,7 +195,7 @@ class TriaxialDesign:
 
     # --- simulations ----------------------------------------------------------------------
     def _shear(self, cands):
-        return [c for c in cands if c.kind != "isotropic"]
+        return [c for c in cands if c.kind not in COMPRESSION_KINDS]
 
     def _jit(self, key, make):
         if key not in self._compiled:
@@ -214,6 +245,52 @@ class TriaxialDesign:
 
         return e_iso
 
+    def _oed_curve(self, c):
+        """``(ln x, e_anchor) -> (e, margin)`` of an oedometer candidate (JAX): e at its
+        vertical stresses after the anchor (the first), and the anchor's
+        :func:`~bayesgran.constitutive.model.k0_lcl_margin` (> 0: below the LCL)."""
+        from .._jax import jnp
+        from ..constitutive import model as cm
+        from ..inference.triaxial.model import oedometer_k0
+        from ..inference.triaxial.simulator import _full_theta
+
+        sv = jnp.asarray(iso_pressures(c))
+
+        def e_oed(lx, e_anchor):
+            th = _full_theta(jnp.exp(lx), self.spec)
+            k0 = oedometer_k0({"M": th.M}, self.spec, jnp)
+            e = cm.oedometer_void_ratio(sv[1:], sv[0], e_anchor, k0, th.N, th.lam, jnp)
+            return e, cm.k0_lcl_margin(e_anchor, sv[0], k0, th.N, th.lam, jnp)
+
+        return e_oed
+
+    def _oed_anchor(self, c, belief) -> float:
+        """The void ratio held at an oedometer candidate's first vertical stress: on the
+        ICL of its e_init in the K0 mean stress, at the exp of the belief's mean log
+        draw (module docstring)."""
+        from ..constitutive import model as cm
+        from ..inference.triaxial.model import oedometer_k0
+        from ..inference.triaxial.simulator import _full_theta
+
+        th = _full_theta(np.exp(belief.draws.mean(axis=0)), self.spec)
+        N, lam, M = (float(v) for v in (th.N, th.lam, th.M))
+        p = cm.k0_mean_stress(ISO_P_MIN_KPA, oedometer_k0({"M": M}, self.spec))
+        return float(cm.icl_void_ratio(p, cm.icl_pressure(c.e_init, N, lam), N, lam))
+
+    def _oed_draws(self, c, belief, jacobian: bool):
+        """(e or de/d ln x, ok) of an oedometer candidate at every draw, (S, n) or
+        (S, n, p) and (S,); ok: finite, anchor below the draw's LCL."""
+        from .._jax import jax
+
+        def make():
+            curve = self._oed_curve(c)
+            return jax.jit(jax.vmap(jax.jacfwd(curve, has_aux=True) if jacobian else curve,
+                                    in_axes=(0, None)))
+
+        fn = self._jit(("oed", c, jacobian), make)
+        y, margin = (np.asarray(a) for a in fn(belief.draws, self._oed_anchor(c, belief)))
+        return y, (margin > 0) & np.all(np.isfinite(y.reshape(len(y), -1)), axis=1)
+
     def fisher(self, cands, belief):
         """Fisher information (S, p, p) of each candidate at each draw, and the draws at
         which its simulation succeeded."""
@@ -245,6 +322,10 @@ class TriaxialDesign:
                 for s, lx in enumerate(belief.draws):
                     j = np.asarray(jac_fn(lx))
                     out[c.name][s] = j.T @ j / noise["sigma_e"] ** 2
+            elif c.kind == "oedometer":
+                jac, ok[c.name] = self._oed_draws(c, belief, True)
+                info = np.einsum("sni,snj->sij", jac, jac) / noise["sigma_e"] ** 2
+                out[c.name] = np.where(ok[c.name][:, None, None], info, 0.0)
         return out, ok
 
     def prediction_gradient(self, prediction, belief):
@@ -284,8 +365,11 @@ class TriaxialDesign:
             if c.kind == "isotropic":
                 e_fn = self._jit(("iso_e", c), lambda c=c: jax.jit(self._iso_curve(c)))
                 means[c.name] = np.stack([np.asarray(e_fn(lx)) for lx in belief.draws])
-                sds[c.name] = np.full_like(means[c.name], noise["sigma_e"])
                 good[c.name] = np.all(np.isfinite(means[c.name]), axis=1)
+            elif c.kind == "oedometer":
+                means[c.name], good[c.name] = self._oed_draws(c, belief, False)
+            if c.kind in COMPRESSION_KINDS:
+                sds[c.name] = np.full_like(means[c.name], noise["sigma_e"])
         return {c.name: nested_mc_eig_gaussian(means[c.name][good[c.name]],
                                                sds[c.name][good[c.name]], n_outer, n_inner,
                                                rng) for c in cands}
