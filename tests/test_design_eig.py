@@ -89,3 +89,36 @@ def test_laplace_eig_stays_exact_for_a_test_far_more_informative_than_the_belief
     got = laplace_eig(f, COV, target).eig
     assert np.isfinite(got) and got > 13.0
     assert got == pytest.approx(linear_gaussian_eig(A, tiny, COV, target), rel=1e-5)
+
+
+@pytest.mark.parametrize("target", [[0], [1], np.array([1.0, -2.0])],
+                         ids=["theta0", "theta1", "prediction"])
+def test_nested_estimate_about_a_target_converges_to_the_closed_form(target):
+    """The importance-weighted contraction of a target (a parameter, or a prediction
+    g = b' theta) against the closed form I(g; y), both nested forms. Its bias is upward
+    (the weighted covariance of few effective draws is too small): measured with the
+    reuse form, theta0 1.503 / 0.847 / 0.790 +- 0.001 at M = 5 / 50 / 2000 against
+    0.787 exact; the prediction 1.084 / 0.266 / 0.182 against 0.177."""
+    exact = linear_gaussian_eig(A, SD, COV, target)
+    rng = np.random.default_rng(0)
+    draws = rng.multivariate_normal(MEAN, COV, size=20000)
+    values = (draws[:, target] if np.asarray(target).dtype.kind in "iu"
+              else draws @ np.asarray(target))
+    mean, sd = draws @ A.T, np.broadcast_to(SD, (len(draws), SD.size))
+
+    def simulate(theta, rng):
+        return A @ theta + SD * rng.standard_normal(SD.size)
+
+    def log_likelihood(y, thetas):
+        return stats.norm.logpdf(y, thetas @ A.T, SD).sum(axis=1)
+
+    generic = nested_mc_eig(draws, simulate, log_likelihood, 2000, 2000,
+                            np.random.default_rng(3), target=values).target
+    reuse = nested_mc_eig_gaussian(mean, sd, 2000, 2000, np.random.default_rng(1),
+                                   target=values).target
+    few = nested_mc_eig_gaussian(mean, sd, 2000, 5, np.random.default_rng(1),
+                                 target=values).target
+    for got in (generic, reuse):
+        assert abs(got.eig - exact) < 3 * got.se + 0.02 * exact, (got, exact)
+    assert abs(few.eig - exact) > abs(reuse.eig - exact) + 0.05
+    assert nested_mc_eig_gaussian(mean, sd, 50, 50, np.random.default_rng(1)).target is None

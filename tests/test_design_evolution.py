@@ -119,8 +119,9 @@ def test_a_curve_informs_two_directions_and_fewer_sieves_teach_less(adapter):
 
 def test_laplace_agrees_with_nested_monte_carlo_from_a_tight_belief(adapter):
     """With a belief of sd 0.03 in each log parameter (a well-calibrated series) nested
-    Monte Carlo is a reference (inner ESS >= 10), and the Laplace EIG about all parameters
-    matches it within 3 se + 5 % at three loads."""
+    Monte Carlo is a reference (inner ESS >= 10), and the Laplace EIG matches it within
+    3 se + 5 % at three loads, about all parameters and about the target (lambda_p at
+    50 MPa, whose nested reference weighs the inner draws)."""
     spec = read_candidates(CANDIDATES, adapter)
     picks = [c for c in spec.candidates if c.load in (2.0, 50.0, 250.0) and
              len(c.sieves_mm) > 4]
@@ -130,6 +131,8 @@ def test_laplace_agrees_with_nested_monte_carlo_from_a_tight_belief(adapter):
         assert row["nested_reliable"], row
         gap = abs(row["eig_all_laplace"] - row["eig_all_nested"])
         assert gap < 3 * row["eig_all_nested_se"] + 0.05 * row["eig_all_nested"], row
+        assert abs(row["eig"] - row["eig_nested"]) < (3 * row["eig_nested_se"]
+                                                      + 0.05 * row["eig_nested"]), row
 
 
 @pytest.mark.parametrize("text, key", [

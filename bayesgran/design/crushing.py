@@ -190,14 +190,20 @@ class CrushingDesign:
         return strength_gradient(prediction["size_mm"], np.exp(belief.draws[:, 0]),
                                  belief.extra["d0_mm"])
 
-    def nested(self, candidates, belief, n_outer, n_inner, rng):
+    def prediction_values(self, prediction, belief):
+        """ln sigma_n(size) (ln MPa) at each draw, (S,)."""
+        m, sigma0 = np.exp(belief.draws[:, 0]), np.exp(belief.draws[:, 1])
+        return np.log(weibull.characteristic_strength(prediction["size_mm"], sigma0,
+                                                      belief.extra["d0_mm"], m))
+
+    def nested(self, candidates, belief, n_outer, n_inner, rng, target=None):
         from .eig import nested_mc_eig
 
         d0 = belief.extra["d0_mm"]
         return {c.name: nested_mc_eig(
             belief.draws, lambda th, r, c=c: simulate_outcome(c, th, d0, r),
-            lambda y, ths, c=c: outcome_log_likelihood(c, y, ths, d0), n_outer, n_inner, rng)
-            for c in candidates}
+            lambda y, ths, c=c: outcome_log_likelihood(c, y, ths, d0), n_outer, n_inner, rng,
+            target=target) for c in candidates}
 
     def facts(self, belief) -> dict:
         return {"d0_mm": belief.extra["d0_mm"]}

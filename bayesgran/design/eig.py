@@ -25,6 +25,16 @@ the mean of p(y_n | theta_m) over M inner draws (log-mean-exp). Its bias is O(1/
 upward (log of an unbiased mean is biased down), its se is reported from the outer
 sum; with the outer draw among the inner ones (``include_outer``) the estimate is
 bounded above by log(M + 1).
+
+Reference about a target (a parameter subset or a prediction g, given as its values at
+the draws): the same outer and inner draws also weigh the inner draws by their
+likelihood of each outcome (self-normalised importance sampling), which gives the
+target's posterior covariance after that outcome without linearising the test; the
+estimate is the mean over the outcomes of ``1/2 log(det C_before / det C_after)``
+(:attr:`EIGEstimate.target`), the expected log ratio of the target's sd before and after
+(what the designs' simulation checks realise). For a Gaussian posterior, as the Laplace
+estimator assumes, it is the EIG about the target; it is consistent as M grows (its
+bias is upward, O(1/ESS)), tested against the linear-Gaussian closed form.
 """
 
 from __future__ import annotations
@@ -43,8 +53,9 @@ __all__ = ["EIGEstimate", "INNER_ESS_MIN", "laplace_eig", "nested_mc_eig",
 class EIGEstimate:
     """An EIG estimate (nats) with its Monte Carlo standard error and how it was made.
 
-    ``inner_ess``: for nested Monte Carlo, the median over the outer terms of the
-    effective number of inner draws that carry the estimate of log p(y) (Kish's
+    ``target``: for nested Monte Carlo given a target, the same draws' estimate about
+    it (module docstring). ``inner_ess``: for nested Monte Carlo, the median over the
+    outer terms of the effective number of inner draws that carry the estimate of log p(y) (Kish's
     ``(sum w)^2 / sum w^2``); near 1 the inner sample never comes close to the outcome
     and the estimate is biased upward by an unknown amount (it is then not a reference).
     """
@@ -54,10 +65,12 @@ class EIGEstimate:
     method: str
     n: int
     inner_ess: float | None = None
+    target: EIGEstimate | None = None
 
     def as_dict(self) -> dict:
         return {"eig": self.eig, "se": self.se, "method": self.method, "n": self.n,
-                "inner_ess": self.inner_ess}
+                "inner_ess": self.inner_ess,
+                "target": None if self.target is None else self.target.as_dict()}
 
 
 INNER_ESS_MIN = 10.0
@@ -117,9 +130,42 @@ def _inner_ess(ll: np.ndarray) -> float:
     return float(w.sum() ** 2 / np.sum(w * w))
 
 
+def _weighted_logdet(ll: np.ndarray, values: np.ndarray, floor: np.ndarray) -> float:
+    """log det of the covariance of ``values`` (k, d) weighted by exp(ll) (k,); each
+    variance floored at ``floor`` (d,), so one dominant draw gives a large finite value."""
+    w = np.exp(ll - ll.max())
+    w /= w.sum()
+    centred = values - w @ values
+    cov = np.einsum("k,ki,kj->ij", w, centred, centred)
+    cov[np.diag_indices_from(cov)] = np.maximum(np.diag(cov), floor)
+    return float(np.linalg.slogdet(cov)[1])
+
+
+class _TargetContraction:
+    """Accumulates the nested estimate about a target (module docstring): values (K, d)
+    of the target at the belief draws."""
+
+    def __init__(self, values):
+        values = np.asarray(values, float)
+        self.values = values.reshape(len(values), -1)
+        cov = np.atleast_2d(np.cov(self.values.T))
+        self.before = float(np.linalg.slogdet(cov)[1])
+        self.floor = 1e-12 * np.diag(cov)
+        self.terms = []
+
+    def add(self, ll: np.ndarray, rows: np.ndarray) -> None:
+        after = _weighted_logdet(ll, self.values[rows], self.floor)
+        self.terms.append(0.5 * (self.before - after))
+
+    def estimate(self, method: str, ess: float) -> EIGEstimate:
+        t = np.asarray(self.terms)
+        return EIGEstimate(float(t.mean()), float(t.std(ddof=1) / np.sqrt(t.size)),
+                           method + ", target", t.size, ess)
+
+
 def nested_mc_eig(draws: np.ndarray, simulate: Callable, log_likelihood: Callable,
-                  n_outer: int, n_inner: int, rng, include_outer: bool = False
-                  ) -> EIGEstimate:
+                  n_outer: int, n_inner: int, rng, include_outer: bool = False,
+                  target=None) -> EIGEstimate:
     """Nested Monte Carlo EIG about all parameters (module docstring).
 
     Parameters
@@ -134,37 +180,50 @@ def nested_mc_eig(draws: np.ndarray, simulate: Callable, log_likelihood: Callabl
         Outer outcomes N and inner draws M per outcome.
     include_outer : bool
         Count the outer draw among the inner ones (the lower-variance, bounded form).
+    target : array (n_draws,) or (n_draws, d), optional
+        The target's values at the draws: the estimate about it is returned as the
+        result's ``target`` (module docstring).
     """
     draws = np.asarray(draws, float)
     values, ess = np.empty(n_outer), np.empty(n_outer)
+    about = None if target is None else _TargetContraction(target)
     for n in range(n_outer):
-        theta = draws[rng.integers(len(draws))]
-        y = simulate(theta, rng)
-        inner = draws[rng.integers(len(draws), size=n_inner)]
+        i = rng.integers(len(draws))
+        y = simulate(draws[i], rng)
+        rows = rng.integers(len(draws), size=n_inner)
         if include_outer:
-            inner = np.vstack([theta[None], inner])
-        ll = log_likelihood(y, np.vstack([theta[None], inner]))
+            rows = np.concatenate([[i], rows])
+        ll = log_likelihood(y, draws[np.concatenate([[i], rows])])
         values[n] = ll[0] - (logsumexp(ll[1:]) - np.log(ll.size - 1))
         ess[n] = _inner_ess(ll[1:])
-    return EIGEstimate(float(values.mean()), float(values.std(ddof=1) / np.sqrt(n_outer)),
-                       f"nested Monte Carlo (M = {n_inner})", n_outer, float(np.median(ess)))
+        if about is not None:
+            about.add(ll[1:], rows)
+    return _nested_result(values, ess, n_inner, about)
+
+
+def _nested_result(values, ess, n_inner, about) -> EIGEstimate:
+    method, median_ess = f"nested Monte Carlo (M = {n_inner})", float(np.median(ess))
+    return EIGEstimate(float(values.mean()), float(values.std(ddof=1) / np.sqrt(values.size)),
+                       method, values.size, median_ess,
+                       None if about is None else about.estimate(method, median_ess))
 
 
 def nested_mc_eig_gaussian(mean: np.ndarray, sd: np.ndarray, n_outer: int, n_inner: int,
-                           rng) -> EIGEstimate:
+                           rng, target=None) -> EIGEstimate:
     """Nested Monte Carlo EIG of a test whose outcome is Gaussian about a simulation.
 
     ``mean``, ``sd``: (K, n) the simulated outcome and its noise sd at K belief draws
     (one simulation per draw, reused by every outer and inner term): an outer draw k
     gives ``y = mean_k + sd_k z``, and ``log p(y)`` is the log-mean-exp of
     ``log N(y; mean_m, sd_m)`` over ``n_inner`` draws m taken at random (with
-    replacement) from the K.
+    replacement) from the K. ``target``: as in :func:`nested_mc_eig`, (K,) or (K, d).
     """
     from scipy import stats
 
     mean, sd = np.asarray(mean, float), np.asarray(sd, float)
     k = len(mean)
     values, ess = np.empty(n_outer), np.empty(n_outer)
+    about = None if target is None else _TargetContraction(target)
     for n in range(n_outer):
         i = rng.integers(k)
         y = mean[i] + sd[i] * rng.standard_normal(mean.shape[1])
@@ -173,8 +232,9 @@ def nested_mc_eig_gaussian(mean: np.ndarray, sd: np.ndarray, n_outer: int, n_inn
         ll = stats.norm.logpdf(y, mean[inner], sd[inner]).sum(axis=1)
         values[n] = own - (logsumexp(ll) - np.log(n_inner))
         ess[n] = _inner_ess(ll)
-    return EIGEstimate(float(values.mean()), float(values.std(ddof=1) / np.sqrt(n_outer)),
-                       f"nested Monte Carlo (M = {n_inner})", n_outer, float(np.median(ess)))
+        if about is not None:
+            about.add(ll, inner)
+    return _nested_result(values, ess, n_inner, about)
 
 
 def linear_gaussian_eig(design: np.ndarray, noise_sd, cov: np.ndarray, target=None) -> float:

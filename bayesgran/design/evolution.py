@@ -239,7 +239,11 @@ class EvolutionDesign:
         return self._jacobian(lambda v: self.law_value(prediction["name"], prediction["load"],
                                                        v), belief.draws)
 
-    def nested(self, cands, belief, n_outer, n_inner, rng):
+    def prediction_values(self, prediction, belief):
+        """The predicted law value at each draw, (S,)."""
+        return self.law_value(prediction["name"], prediction["load"], belief.draws)
+
+    def nested(self, cands, belief, n_outer, n_inner, rng, target=None):
         from .eig import nested_mc_eig
 
         conc = belief.extra["concentration"]
@@ -251,4 +255,4 @@ class EvolutionDesign:
         return {c.name: nested_mc_eig(
             belief.draws, lambda z, r, c=c: simulate(c, z, r),
             lambda y, zs, c=c: dm_log_pmf(y, conc * self.class_probs(c, zs)),
-            n_outer, n_inner, rng) for c in cands}
+            n_outer, n_inner, rng, target=target) for c in cands}

@@ -29,14 +29,17 @@ A scene kind plans designs through its adapter (``SceneKind.design_adapter``):
 (:mod:`~bayesgran.design.evolution`). The belief is the scene's prior, or with ``--from``
 the posterior of a result of the scene, as draws in the log of the parameters. Each
 candidate gets its Laplace EIG about the target (nats, with its Monte Carlo se over the
-draws), and both estimators' EIG about all parameters (Laplace and nested Monte Carlo,
-:mod:`~bayesgran.design.eig`), whose Spearman rank correlation over the candidates is
-reported over the candidates where nested Monte Carlo is a reference (median inner ESS
-at least :data:`~bayesgran.design.eig.INNER_ESS_MIN`: a test far more informative than
-the belief, e.g. a first triaxial test against a wide prior, has an EIG of tens of nats
-that no feasible inner sample reaches). Draws at which a candidate's simulation fails
-are left out of its averages and counted (``failed_draws``). The greedy batches add, one at a time, the candidate that
-raises the batch's Laplace EIG most (independent tests: their Fisher informations add).
+draws) and the nested Monte Carlo reference about it (``eig_nested``: the expected log
+ratio of the target's sd, by importance weights of the inner draws; about all parameters
+the nested EIG itself), and both estimators' EIG about all parameters (Laplace and nested
+Monte Carlo, :mod:`~bayesgran.design.eig`). Their Spearman rank correlations (about the
+target, and about all parameters) are reported over the candidates where nested Monte
+Carlo is a reference (median inner ESS at least :data:`~bayesgran.design.eig.INNER_ESS_MIN`:
+a test far more informative than the belief, e.g. a first triaxial test against a wide
+prior, has an EIG of tens of nats that no feasible inner sample reaches). Draws at which
+a candidate's simulation fails are left out of its averages and counted
+(``failed_draws``). The greedy batches add, one at a time, the candidate that raises the
+batch's Laplace EIG most (independent tests: their Fisher informations add).
 """
 
 from __future__ import annotations
@@ -158,6 +161,16 @@ def _target(spec: DesignSpec, adapter, belief):
     return np.array([adapter.parameters.index(t) for t in spec.target])
 
 
+def _target_values(spec: DesignSpec, adapter, belief):
+    """The target's values at the belief draws for nested Monte Carlo: the prediction
+    (S,), the subset's log parameters (S, d), or None (all parameters)."""
+    if spec.prediction is not None:
+        return adapter.prediction_values(spec.prediction, belief)
+    if spec.target == "all":
+        return None
+    return belief.draws[:, [adapter.parameters.index(t) for t in spec.target]]
+
+
 def _spearman(a, b) -> float:
     from scipy import stats
 
@@ -182,14 +195,16 @@ def rank_candidates(spec: DesignSpec, adapter, belief) -> dict:
     target = _target(spec, adapter, belief)
     fishers, ok = adapter.fisher(spec.candidates, belief)
     nested = adapter.nested(spec.candidates, belief, spec.nested_outer, spec.nested_inner,
-                            rng)
+                            rng, target=_target_values(spec, adapter, belief))
     rows = []
     for c in spec.candidates:
         fast = _laplace(fishers[c.name], ok[c.name], cov, target)
         every = _laplace(fishers[c.name], ok[c.name], cov, None)
         ref = nested[c.name]
+        about = ref.target or ref
         rows.append({**c.describe(), "cost_days": c.cost_days,
                      "eig": fast.eig, "eig_se": fast.se,
+                     "eig_nested": about.eig, "eig_nested_se": about.se,
                      "eig_all_laplace": every.eig, "eig_all_laplace_se": every.se,
                      "eig_all_nested": ref.eig, "eig_all_nested_se": ref.se,
                      "nested_inner_ess": ref.inner_ess,
@@ -220,6 +235,9 @@ def rank_candidates(spec: DesignSpec, adapter, belief) -> dict:
             "rank_correlation_laplace_nested": _spearman(
                 [r["eig_all_laplace"] for r in rows if r["nested_reliable"]],
                 [r["eig_all_nested"] for r in rows if r["nested_reliable"]]),
+            "rank_correlation_target": _spearman(
+                [r["eig"] for r in rows if r["nested_reliable"]],
+                [r["eig_nested"] for r in rows if r["nested_reliable"]]),
             "nested_reliable_candidates": sum(r["nested_reliable"] for r in rows),
             "nested": {"outer": spec.nested_outer, "inner": spec.nested_inner},
             **adapter.facts(belief)}

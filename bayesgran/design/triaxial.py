@@ -340,8 +340,21 @@ class TriaxialDesign:
             grads[s] = jac[0, 0, -1] * x if status[0] == 0 else np.nan
         return grads
 
-    def nested(self, cands, belief, n_outer, n_inner, rng):
-        """Nested Monte Carlo EIG of each candidate from one forward simulation per draw."""
+    def prediction_values(self, prediction, belief):
+        """q (kPa) of the prediction's test at its axial strain at each draw, (S,); NaN
+        where the simulation fails."""
+        probe = TriaxialCandidate("prediction", prediction["kind"], prediction["p0_kPa"],
+                                  prediction["e_init"], prediction["axial_strain"], 1)
+        _, fwd = self._simulator([probe], False)
+        out = np.empty(len(belief.draws))
+        for s, x in enumerate(np.exp(belief.draws)):
+            y, status = (np.asarray(a) for a in fwd(x))
+            out[s] = y[0, 0, -1] if status[0] == 0 else np.nan
+        return out
+
+    def nested(self, cands, belief, n_outer, n_inner, rng, target=None):
+        """Nested Monte Carlo EIG of each candidate from one forward simulation per draw
+        (about all parameters, and about ``target``, its values at the draws)."""
         from .._jax import jax
         from .eig import nested_mc_eig_gaussian
 
@@ -370,6 +383,10 @@ class TriaxialDesign:
                 means[c.name], good[c.name] = self._oed_draws(c, belief, False)
             if c.kind in COMPRESSION_KINDS:
                 sds[c.name] = np.full_like(means[c.name], noise["sigma_e"])
-        return {c.name: nested_mc_eig_gaussian(means[c.name][good[c.name]],
-                                               sds[c.name][good[c.name]], n_outer, n_inner,
-                                               rng) for c in cands}
+        if target is not None:
+            finite = np.all(np.isfinite(np.reshape(target, (len(target), -1))), axis=1)
+            good = {name: ok & finite for name, ok in good.items()}
+        return {c.name: nested_mc_eig_gaussian(
+            means[c.name][good[c.name]], sds[c.name][good[c.name]], n_outer, n_inner, rng,
+            target=None if target is None else np.asarray(target)[good[c.name]])
+            for c in cands}

@@ -55,28 +55,59 @@ def _ranking_figure(rows, target):
     return fig
 
 
-def _estimators_figure(rows):
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(4.8, 4.4), layout="constrained")
-    ax = fig.subplots()
-    lap = np.array([r["eig_all_laplace"] for r in rows])
-    nmc = np.array([r["eig_all_nested"] for r in rows])
+def _estimator_panel(ax, rows, laplace, nested, what):
+    """Laplace against nested Monte Carlo EIG (keys ``laplace``, ``nested`` and their
+    ``_se``), the candidates where nested MC is no reference in grey."""
+    lap = np.array([r[laplace] for r in rows])
+    nmc = np.array([r[nested] for r in rows])
     good = np.array([r.get("nested_reliable", True) for r in rows])
     for sel, colour, label in ((good, "#2c7fb8", "nested MC a reference"),
                                (~good, "#bdbdbd", "inner ESS below 10: biased up")):
         if sel.any():
             ax.errorbar(nmc[sel], lap[sel],
-                        xerr=[2 * r["eig_all_nested_se"] for r, g in zip(rows, sel) if g],
-                        yerr=[2 * r["eig_all_laplace_se"] for r, g in zip(rows, sel) if g],
+                        xerr=[2 * r[nested + "_se"] for r, g in zip(rows, sel) if g],
+                        yerr=[2 * r[laplace + "_se"] for r, g in zip(rows, sel) if g],
                         fmt="o", ms=4, color=colour, ecolor=colour, label=label)
     lim = [0.95 * min(lap[good].min(), nmc[good].min()) if good.any() else 0.0,
            1.05 * max(lap[good].max(), nmc[good].max()) if good.any() else 1.0]
     ax.plot(lim, lim, "k--", lw=0.8, label="equal")
-    ax.set_xlabel("nested Monte Carlo EIG, all parameters (nats)")
-    ax.set_ylabel("Laplace EIG, all parameters (nats)")
+    ax.set_xlabel(f"nested Monte Carlo EIG, {what} (nats)")
+    ax.set_ylabel(f"Laplace EIG, {what} (nats)")
     ax.legend(fontsize=8)
+
+
+def _estimators_figure(rows):
+    """About the target (where the design has its nested reference) and about all
+    parameters."""
+    from matplotlib.figure import Figure
+
+    about_target = "eig_nested" in rows[0]
+    fig = Figure(figsize=(9.6 if about_target else 4.8, 4.4), layout="constrained")
+    axes = fig.subplots(1, 2 if about_target else 1, squeeze=False)[0]
+    if about_target:
+        _estimator_panel(axes[0], rows, "eig", "eig_nested", "the target")
+    _estimator_panel(axes[-1], rows, "eig_all_laplace", "eig_all_nested", "all parameters")
     return fig
+
+
+def _reference_cell(row) -> str:
+    """The nested reference about the target, ± its se, greyed where it is no reference."""
+    if "eig_nested" not in row:
+        return cell("")
+    text = f"{num(row['eig_nested'])} &plusmn; {num(row['eig_nested_se'])}"
+    if row.get("nested_reliable", True):
+        return cell(text)
+    return cell(text, "flag", "inner ESS below 10: not a reference (biased up)")
+
+
+def _correlations(design) -> str:
+    """The caption's Spearman rank correlations of the two estimators."""
+    n = design.get("nested_reliable_candidates")
+    text = (f"Spearman rank correlation over the {n} candidates where nested MC is a "
+            f"reference: about all parameters {design['rank_correlation_laplace_nested']:.3f}")
+    if "rank_correlation_target" in design:
+        text += f", about the target {design['rank_correlation_target']:.3f}"
+    return text + "."
 
 
 def build_design_report(design_json, out_dir=None, title: str | None = None) -> Path:
@@ -90,10 +121,10 @@ def build_design_report(design_json, out_dir=None, title: str | None = None) -> 
         design["target"])
     title = title or f"Design: {Path(design['scene']).stem}"
     ranked = sorted(rows, key=lambda r: r["rank"])
-    ranking = table(["candidate", "rank", "EIG about target (nats)", "se", "cost (days)",
-                     "nats per day"],
+    ranking = table(["candidate", "rank", "EIG about target (nats)", "se",
+                     "nested MC reference (nats)", "cost (days)", "nats per day"],
                     [[cell(escape(r["name"]), "name"), cell(str(r["rank"])), cell(num(r["eig"])),
-                      cell(num(r["eig_se"])),
+                      cell(num(r["eig_se"])), _reference_cell(r),
                       cell("" if r["cost_days"] is None else num(r["cost_days"])),
                       cell("" if r["eig_per_day"] is None else num(r["eig_per_day"]))]
                      for r in ranked])
@@ -113,11 +144,11 @@ def build_design_report(design_json, out_dir=None, title: str | None = None) -> 
         sections.h2("batches", "Greedy batches") + batches,
         sections.h2("estimators", "The two estimators") + figs.embed(
             "estimators", _estimators_figure(rows),
-            f"EIG about all parameters: Laplace (Fisher information at the belief's draws) "
-            f"against nested Monte Carlo (N = {nested['outer']} outcomes, M = "
-            f"{nested['inner']} inner draws; bias O(1/M) upward). Spearman rank correlation "
-            f"over the {design.get('nested_reliable_candidates', len(rows))} candidates where "
-            f"nested MC is a reference: {design['rank_correlation_laplace_nested']:.3f}.")]
+            f"Laplace (Fisher information at the belief's draws) against nested Monte Carlo "
+            f"(N = {nested['outer']} outcomes, M = {nested['inner']} inner draws; biased "
+            f"upward, O(1/M) about all parameters, O(1/ESS) about the target, where it is the "
+            f"expected log ratio of the target's sd by importance weights). "
+            + _correlations(design))]
     body = f"<h1>{escape(title)}</h1>" + sections.contents() + "\n".join(parts)
     return atomic_write_text(page(title, body), out_dir / "report.html")
 
