@@ -258,19 +258,20 @@ def batch(scene, *, out=None, workers: int = 2, scheduler: str | None = None,
 
 
 def design(scene, candidates, *, posterior=None, out=None, force: bool = False,
-           report: bool = True) -> Path:
+           report: bool = True, batch: int | None = None) -> Path:
     """Rank the candidate tests of a candidates file for a scene by expected information
     gain (:mod:`bayesgran.design.plan`): returns the path of ``design.json``
     (``design.csv`` and, unless ``report=False``, ``report.html`` beside it; default
     folder ``reports/design_<scene name>``). ``posterior``: a result file of the scene
-    whose posterior is the belief (default: the scene's prior)."""
+    whose posterior is the belief (default: the scene's prior). ``batch``: the largest
+    greedy batch (default: the file's ``[design] batch``)."""
     from .design.plan import plan, write_design
 
     scene, _ = load(scene)
     out = Path(out) if out is not None else Path("reports") / f"design_{scene.name}"
     if (out / "design.json").exists() and not force:
         raise ResultExistsError(f"{out / 'design.json'} exists; pass --force to replace it")
-    path = write_design(plan(scene, candidates, posterior), out, force=True)
+    path = write_design(plan(scene, candidates, posterior, batch), out, force=True)
     if report:
         from .report.design import build_design_report
         build_design_report(path)

@@ -86,7 +86,7 @@ def _cmd_batch(args):
 
 def _cmd_design(args):
     path = api.design(args.scene, args.candidates, posterior=args.posterior, out=args.out,
-                      force=args.force, report=not args.no_report)
+                      force=args.force, report=not args.no_report, batch=args.batch)
     print(f"wrote {path} and {path.with_suffix('.csv')}")
     if not args.no_report:
         print(f"wrote {path.parent / 'report.html'}")
@@ -156,6 +156,9 @@ def _parser():
     des.add_argument("--from", dest="posterior", metavar="RESULT",
                      help="posterior.nc of the scene: its posterior is the belief "
                      "(default: the scene's prior)")
+    des.add_argument("--batch", type=int, metavar="N",
+                     help="largest greedy batch of candidates (default: the candidates "
+                     "file's [design] batch)")
     return parser
 
 

@@ -99,3 +99,15 @@ def test_design_command_from_the_prior_and_from_a_posterior(tmp_path):
     # a tight posterior leaves less to learn than the prior, candidate by candidate
     for a, b in zip(post["candidates"], prior["candidates"]):
         assert a["eig"] < b["eig"]
+
+
+def test_batch_option_overrides_the_files_batch_and_is_checked(tmp_path, capsys):
+    out = tmp_path / "b5"
+    assert main(["design", str(SCENE), "--candidates", str(CANDIDATES), "--out", str(out),
+                 "--batch", "5", "--no-report"]) == 0
+    batches = json.loads((out / "design.json").read_text())["greedy_batches"]
+    assert [len(b["candidates"]) for b in batches] == [1, 2, 3, 4, 5]  # the file says 3
+    assert all(a["candidates"] == b["candidates"][:-1] for a, b in zip(batches, batches[1:]))
+    assert main(["design", str(SCENE), "--candidates", str(CANDIDATES), "--out",
+                 str(tmp_path / "b0"), "--batch", "0"]) == 2
+    assert "--batch must be a whole number >= 1" in capsys.readouterr().err

@@ -243,12 +243,19 @@ def rank_candidates(spec: DesignSpec, adapter, belief) -> dict:
             **adapter.facts(belief)}
 
 
-def plan(scene, candidates_path, posterior_path=None) -> dict:
-    """Rank a candidates file's tests for a scene (module docstring); the design table."""
+def plan(scene, candidates_path, posterior_path=None, batch: int | None = None) -> dict:
+    """Rank a candidates file's tests for a scene (module docstring); the design table.
+    ``batch``: the largest greedy batch, instead of the file's ``[design] batch``."""
+    from dataclasses import replace
+
+    from ..errors import BayesgranError
     from ..kinds import get_kind, load_data
 
+    if batch is not None and not (isinstance(batch, int) and batch >= 1):
+        raise BayesgranError(f"--batch must be a whole number >= 1, got {batch!r}")
     adapter = get_kind(scene.kind, scene.path).design_adapter(scene, load_data(scene))
     spec = read_candidates(candidates_path, adapter)
+    spec = spec if batch is None else replace(spec, batch=batch)
     posterior = None
     if posterior_path is not None:
         from ..inference.store import read_netcdf
