@@ -24,7 +24,9 @@ A scene kind plans designs through its adapter (``SceneKind.design_adapter``):
 ``weibull`` scenes take ``crushing`` candidates (:mod:`~bayesgran.design.crushing`),
 ``triaxial`` scenes ``drained``, ``undrained``, ``isotropic`` and ``oedometer`` ones
 (an oedometer candidate: ``sigma_v_kPa``, ``e_init``, ``points``;
-:mod:`~bayesgran.design.triaxial`), PSD scenes with ``[evolution]`` laws
+:mod:`~bayesgran.design.triaxial`), joint triaxial + PSD scenes the same shear and
+isotropic ones, where a shear test may be followed by a sieve analysis of its sample
+(``sieve = true``; :mod:`~bayesgran.design.joint`), PSD scenes with ``[evolution]`` laws
 ``compression`` ones, a new sample loaded to a load and sieved
 (:mod:`~bayesgran.design.evolution`). The belief is the scene's prior, or with ``--from``
 the posterior of a result of the scene, as draws in the log of the parameters. Each

@@ -115,13 +115,15 @@ class TriaxialDesign:
                        "undrained": {"p0_kPa", "e_init", "axial_strain", "points"},
                        "isotropic": {"p0_kPa", "e_init", "points"},
                        "oedometer": {"sigma_v_kPa", "e_init", "points"}}
+    b_lambda = False
+    """Simulate B_lambda as a third channel (the joint adapter's sieve analyses)."""
 
     def __init__(self, scene, data):
         from ..kinds.triaxial import triaxial_spec
 
         self.scene, self.data = scene, data
         self.spec = triaxial_spec(scene)
-        self.parameters = tuple(self.spec.free_in_order)
+        self.parameters = self.constitutive = tuple(self.spec.free_in_order)
         self._compiled = {}
 
     # --- the candidates file ------------------------------------------------------------
@@ -178,16 +180,18 @@ class TriaxialDesign:
                  for k in noise_names if k in priors}
         if posterior is not None:
             post = posterior.posterior
-            missing = [p for p in self.parameters if p not in post]
+            missing = [p for p in self.constitutive if p not in post]
             if missing:
                 raise SceneError(f"the result has no posterior of {missing}: is it a result "
                                  "of this scene?", self.scene.path, "triaxial.free")
-            both = np.column_stack([np.log(post[p].values.ravel()) for p in self.parameters])
+            both = np.column_stack([np.log(post[p].values.ravel())
+                                    for p in self.constitutive])
             pick = rng.choice(len(both), size=min(n, len(both)), replace=False)
             # a channel the result had no data of keeps its prior mean
             noise.update({k: np.float64(post[k].mean()) for k in noise_names if k in post})
-            return Belief(both[pick], {"noise": noise})
-        draws = np.column_stack([np.log(draw_prior(priors[p], rng, n)) for p in self.parameters])
+            return Belief(both[pick], {"noise": noise, "rows": pick})
+        draws = np.column_stack([np.log(draw_prior(priors[p], rng, n))
+                                 for p in self.constitutive])
         return Belief(draws, {"noise": noise})
 
     def facts(self, belief) -> dict:
@@ -210,7 +214,7 @@ class TriaxialDesign:
         from ..inference.triaxial.simulator import make_forward
 
         prog = candidate_programme(shear)
-        forward = make_forward(prog, self.spec)
+        forward = make_forward(prog, self.spec, self.b_lambda)
 
         def with_jacobian(x):
             jac, (y, status) = jax.jacfwd(lambda v: (forward(v)[0], forward(v)),
@@ -291,30 +295,44 @@ class TriaxialDesign:
         y, margin = (np.asarray(a) for a in fn(belief.draws, self._oed_anchor(c, belief)))
         return y, (margin > 0) & np.all(np.isfinite(y.reshape(len(y), -1)), axis=1)
 
+    def shear_fisher(self, shear, belief):
+        """Fisher information (S, tests, p, p) of the shear candidates at each draw, each
+        test's success (S, tests), and its simulated curves' last point (S, channels,
+        tests) with their gradient in ln x (S, channels, tests, p)."""
+        from ..inference.triaxial.identification import _whitened
+
+        noise = belief.extra["noise"]
+        prog, sim = self._simulator(shear, True)
+        S, p = belief.draws.shape
+        T, last = len(shear), prog.mask.sum(axis=1) - 1
+        info, good = np.zeros((S, T, p, p)), np.zeros((S, T), bool)
+        end, d_end = None, None
+        for s, x in enumerate(np.exp(belief.draws)):
+            y, status, jac = (np.asarray(a) for a in sim(x))
+            white = _whitened(jac[:2] * x, prog, self.spec, noise)
+            white = white / self._sd(y[:2], prog, noise)[..., None] * prog.mask[None, :,
+                                                                                :, None]
+            info[s] = np.einsum("ctpi,ctpj->tij", white, white)
+            good[s] = (status == 0) & np.all(np.isfinite(info[s]), axis=(1, 2))
+            if end is None:
+                end, d_end = np.empty((S, len(y), T)), np.empty((S, len(y), T, p))
+            end[s], d_end[s] = y[:, np.arange(T), last], jac[:, np.arange(T), last] * x
+        return np.where(good[..., None, None], info, 0.0), good, end, d_end
+
     def fisher(self, cands, belief):
         """Fisher information (S, p, p) of each candidate at each draw, and the draws at
         which its simulation succeeded."""
         from .._jax import jax
-        from ..inference.triaxial.identification import _whitened
 
         noise = belief.extra["noise"]
-        x_all = np.exp(belief.draws)
         S, p = belief.draws.shape
         out = {c.name: np.zeros((S, p, p)) for c in cands}
         ok = {c.name: np.ones(S, bool) for c in cands}
         shear = self._shear(cands)
         if shear:
-            prog, sim = self._simulator(shear, True)
-            for s, x in enumerate(x_all):
-                y, status, jac = (np.asarray(a) for a in sim(x))
-                white = _whitened(jac[:2] * x, prog, self.spec, noise)
-                white = white / self._sd(y[:2], prog, noise)[..., None] * prog.mask[None, :,
-                                                                                    :, None]
-                info = np.einsum("ctpi,ctpj->tij", white, white)
-                for t, c in enumerate(shear):
-                    good = status[t] == 0 and np.all(np.isfinite(info[t]))
-                    ok[c.name][s] = good
-                    out[c.name][s] = info[t] if good else 0.0
+            info, good, _, _ = self.shear_fisher(shear, belief)
+            for t, c in enumerate(shear):
+                out[c.name], ok[c.name] = info[:, t], good[:, t]
         for c in cands:
             if c.kind == "isotropic":
                 jac_fn = self._jit(("iso", c), lambda c=c: jax.jit(jax.jacfwd(

@@ -170,9 +170,8 @@ class JointKind(TriaxialKind):
         return idata
 
     def design_adapter(self, scene, data):
-        raise SceneError("bayesgran design does not plan joint triaxial + PSD programmes "
-                         "yet (a sieve analysis after a test is not a candidate kind); plan "
-                         "the triaxial part on its triaxial scene", scene.path, "scene.kind")
+        from ..design.joint import JointDesign
+        return JointDesign(scene, data)
 
     def recovery_adapter(self, scene, data):
         from ..study.joint import JointAdapter
