@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from _design import refused_key
 from bayesgran.cli import main
 from bayesgran.design.evolution import EvolutionDesign, dm_fisher, dm_log_pmf
 from bayesgran.design.plan import Belief, rank_candidates, read_candidates
@@ -146,11 +147,7 @@ def test_laplace_agrees_with_nested_monte_carlo_from_a_tight_belief(adapter):
      'kind = "compression"\nload = 5.0\n', "design.prediction"),
 ])
 def test_candidates_file_errors_name_the_key(tmp_path, adapter, text, key):
-    path = tmp_path / "cands.toml"
-    path.write_text(text, encoding="utf-8")
-    with pytest.raises(SceneError) as err:
-        read_candidates(path, adapter)
-    assert err.value.key == key
+    assert refused_key(tmp_path, adapter, text) == key
 
 
 @pytest.mark.parametrize("scene, key", [("coop2004_vs1.toml", "evolution"),

@@ -14,13 +14,12 @@ import pytest
 
 pytest.importorskip("jax")
 
+from _design import refused_key  # noqa: E402
 from bayesgran.cli import main  # noqa: E402
 from bayesgran.constitutive import CHANGHE_ROCKFILL  # noqa: E402
 from bayesgran.design.evolution import dm_fisher  # noqa: E402
 from bayesgran.design.joint import JointDesign, SievedCandidate  # noqa: E402
-from bayesgran.design.plan import (Belief, DesignSpec, rank_candidates,  # noqa: E402
-                                   read_candidates)
-from bayesgran.errors import SceneError  # noqa: E402
+from bayesgran.design.plan import Belief, DesignSpec, rank_candidates  # noqa: E402
 from bayesgran.kinds import load_data  # noqa: E402
 from bayesgran.scene import load_scene  # noqa: E402
 
@@ -133,11 +132,7 @@ def test_laplace_agrees_with_nested_monte_carlo_for_a_sieved_test(adapter):
      'p0_kPa = 1000.0\ne_init = 0.35\n', "design.prediction"),
 ])
 def test_candidates_file_errors_name_the_key(tmp_path, adapter, text, key):
-    path = tmp_path / "cands.toml"
-    path.write_text(text, encoding="utf-8")
-    with pytest.raises(SceneError) as err:
-        read_candidates(path, adapter)
-    assert err.value.key == key
+    assert refused_key(tmp_path, adapter, text) == key
 
 
 def test_design_command_on_the_joint_scene_from_the_prior(tmp_path):

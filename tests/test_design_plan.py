@@ -10,10 +10,10 @@ import arviz as az
 import numpy as np
 import pytest
 
+from _design import refused_key
 from bayesgran.cli import main
 from bayesgran.design.crushing import CrushingDesign
 from bayesgran.design.plan import Belief, rank_candidates, read_candidates
-from bayesgran.errors import SceneError
 from bayesgran.kinds import load_data
 from bayesgran.scene import load_scene
 
@@ -49,9 +49,7 @@ def _adapter():
      "design"),
 ])
 def test_candidates_file_errors_name_the_key(tmp_path, text, key):
-    with pytest.raises(SceneError) as err:
-        read_candidates(_file(tmp_path, text), _adapter())
-    assert err.value.key == key
+    assert refused_key(tmp_path, _adapter(), text) == key
 
 
 def test_more_particles_teach_more_and_greedy_batches_grow():

@@ -143,7 +143,7 @@ def _write_candidates(tmp_path, design, *candidates):
     ({"sigma_v_kPa": 4000.0, "e_init": 0.35, "points": 1}, "candidate[0].points",
      "at least 2 points"),
     ({"p0_kPa": 4000.0, "sigma_v_kPa": 4000.0, "e_init": 0.35}, "candidate[0]",
-     r"unknown keys \['p0_kPa'\] for a oedometer candidate")])
+     r"unknown keys \['p0_kPa'\] for a candidate of kind 'oedometer'")])
 def test_oedometer_candidates_file_names_the_broken_key(tmp_path, cand, key, match):
     adapter = _adapter()
     path = _write_candidates(tmp_path, "", {"kind": "oedometer", **cand})

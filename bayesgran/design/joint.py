@@ -209,8 +209,9 @@ class JointDesign(TriaxialDesign):
                 f"{p['e_init']:g}, to {100 * p['axial_strain']:g} % axial strain")
 
     def _probe(self, p):
-        return SievedCandidate("prediction", p["kind"], p["p0_kPa"], p["e_init"],
-                               p["axial_strain"], 1, sieve=True)
+        """The prediction's test, to its axial strain in one step."""
+        return TriaxialCandidate("prediction", p["kind"], p["p0_kPa"], p["e_init"],
+                                 p["axial_strain"], 1)
 
     def prediction_gradient(self, prediction, belief):
         if prediction["name"] != "lambda_p":
@@ -249,7 +250,7 @@ class JointDesign(TriaxialDesign):
         if not sieved:
             return out
         tri = self._triaxial(belief)
-        prog, fwd = self._simulator([replace(c, sieve=False) for c in sieved], False)
+        prog, fwd = self._simulator(sieved, False)
         noise, conc = tri.extra["noise"], belief.extra["concentration"]
         lambda_pi = np.exp(belief.draws[:, -1])
         last = prog.mask.sum(axis=1) - 1

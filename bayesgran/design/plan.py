@@ -138,8 +138,8 @@ def read_candidates(path, adapter) -> DesignSpec:
                              f"this scene, got {c.get('kind')!r}", src, f"{where}.kind")
         extra = set(c) - {"name", "kind", "cost_days"} - adapter.candidate_kinds[c["kind"]]
         if extra:
-            raise SceneError(f"unknown keys {sorted(extra)} for a {c['kind']} candidate",
-                             src, where)
+            raise SceneError(f"unknown keys {sorted(extra)} for a candidate of kind "
+                             f"{c['kind']!r}", src, where)
         cost = c.get("cost_days")
         cands.append(adapter.parse_candidate(
             c, str(c.get("name", f"candidate {i + 1}")),
