@@ -95,10 +95,12 @@ def test_laplace_eig_stays_exact_for_a_test_far_more_informative_than_the_belief
                          ids=["theta0", "theta1", "prediction"])
 def test_nested_estimate_about_a_target_converges_to_the_closed_form(target):
     """The importance-weighted contraction of a target (a parameter, or a prediction
-    g = b' theta) against the closed form I(g; y), both nested forms. Its bias is upward
-    (the weighted covariance of few effective draws is too small): measured with the
-    reuse form, theta0 1.503 / 0.847 / 0.790 +- 0.001 at M = 5 / 50 / 2000 against
-    0.787 exact; the prediction 1.084 / 0.266 / 0.182 against 0.177."""
+    g = b' theta) against the closed form I(g; y), both nested forms. What is left of its
+    bias after the weights correction is upward: measured with the reuse form, theta0
+    0.817 / 0.788 / 0.788 +- 0.001 at M = 5 / 50 / 2000 against 0.787 exact, theta1
+    0.458 at M = 50 against 0.433, the prediction 0.398 / 0.208 / 0.180 against 0.177
+    (without the correction theta0 1.503 / 0.847 / 0.790, the prediction 1.084 / 0.266
+    / 0.182)."""
     exact = linear_gaussian_eig(A, SD, COV, target)
     rng = np.random.default_rng(0)
     draws = rng.multivariate_normal(MEAN, COV, size=20000)
@@ -118,7 +120,11 @@ def test_nested_estimate_about_a_target_converges_to_the_closed_form(target):
                                    target=values).target
     few = nested_mc_eig_gaussian(mean, sd, 2000, 5, np.random.default_rng(1),
                                  target=values).target
+    mid = nested_mc_eig_gaussian(mean, sd, 2000, 50, np.random.default_rng(1),
+                                 target=values).target
+    # at M = 50 the corrected bias is 0.001-0.031 (uncorrected: 0.06-0.09)
+    assert mid.eig - exact < 0.035 + 3 * mid.se
     for got in (generic, reuse):
         assert abs(got.eig - exact) < 3 * got.se + 0.02 * exact, (got, exact)
-    assert abs(few.eig - exact) > abs(reuse.eig - exact) + 0.05
+    assert few.eig - exact > abs(reuse.eig - exact) + 0.01
     assert nested_mc_eig_gaussian(mean, sd, 50, 50, np.random.default_rng(1)).target is None

@@ -98,10 +98,9 @@ def test_laplace_agrees_with_nested_monte_carlo_for_a_sieved_test(adapter):
     on the curves and a sieve concentration of 200 (at the data's noise a drained test
     teaches ~5 nats against that belief, inner ESS 2). About all parameters the two
     estimators agree within 3 se + 10 %. About lambda_p after the 5 MPa test Laplace is
-    lower, by a nonlinearity and not by the reference's bias: measured 0.129 against
-    0.188 +- 0.009 (M = 120) and 0.138 against 0.183 +- 0.007 (M = 600, ESS 206) for the
-    plain test, 0.331 against 0.402 and 0.349 against 0.432 sieved; within 3 se + 35 %.
-    Sieving adds information by both estimators."""
+    lower: measured 0.129 against 0.162 +- 0.008 for the plain test and 0.331 against
+    0.364 +- 0.013 sieved (M = 120, inner ESS 43 and 32); within 3 se + 25 %. Sieving
+    adds information by both estimators."""
     noise = {k: 20.0 * v for k, v in NOISE.items()}
     belief = _belief(adapter, 120, 0.05, seed=5)
     belief = replace(belief, extra={"noise": noise, "concentration": 200.0})
@@ -113,7 +112,7 @@ def test_laplace_agrees_with_nested_monte_carlo_for_a_sieved_test(adapter):
     for r in rows.values():
         assert r["nested_reliable"] and r["failed_draws"] == 0, r
         for fast, ref, rel in (("eig_all_laplace", "eig_all_nested", 0.1),
-                               ("eig", "eig_nested", 0.35)):
+                               ("eig", "eig_nested", 0.25)):
             assert abs(r[fast] - r[ref]) < 3 * r[ref + "_se"] + rel * r[ref], (fast, r)
     sieved, plain = rows[D1000_SIEVED.name], rows[D1000.name]
     assert sieved["eig"] > plain["eig"] + 0.1

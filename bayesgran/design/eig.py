@@ -33,8 +33,9 @@ target's posterior covariance after that outcome without linearising the test; t
 estimate is the mean over the outcomes of ``1/2 log(det C_before / det C_after)``
 (:attr:`EIGEstimate.target`), the expected log ratio of the target's sd before and after
 (what the designs' simulation checks realise). For a Gaussian posterior, as the Laplace
-estimator assumes, it is the EIG about the target; it is consistent as M grows (its
-bias is upward, O(1/ESS)), tested against the linear-Gaussian closed form.
+estimator assumes, it is the EIG about the target; it is consistent as M grows (the
+weighted covariance is corrected for its O(1/ESS) bias; what is left is upward and
+small at an inner ESS of tens), tested against the linear-Gaussian closed form.
 """
 
 from __future__ import annotations
@@ -131,12 +132,14 @@ def _inner_ess(ll: np.ndarray) -> float:
 
 
 def _weighted_logdet(ll: np.ndarray, values: np.ndarray, floor: np.ndarray) -> float:
-    """log det of the covariance of ``values`` (k, d) weighted by exp(ll) (k,); each
-    variance floored at ``floor`` (d,), so one dominant draw gives a large finite value."""
+    """log det of the covariance of ``values`` (k, d) weighted by exp(ll) (k,), with the
+    reliability-weights correction 1/(1 - sum w^2) (w normalised; ddof = 1 for equal
+    weights), which removes the leading O(1/ESS) bias; each variance floored at
+    ``floor`` (d,), so one dominant draw gives a large finite value."""
     w = np.exp(ll - ll.max())
     w /= w.sum()
     centred = values - w @ values
-    cov = np.einsum("k,ki,kj->ij", w, centred, centred)
+    cov = np.einsum("k,ki,kj->ij", w, centred, centred) / max(1.0 - np.sum(w * w), 1e-12)
     cov[np.diag_indices_from(cov)] = np.maximum(np.diag(cov), floor)
     return float(np.linalg.slogdet(cov)[1])
 
