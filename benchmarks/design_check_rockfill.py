@@ -1,6 +1,7 @@
 """Does the top-ranked triaxial candidate teach what the design predicted? (issue 19, item 3)
 
-    python benchmarks/design_check_rockfill.py [--truths 10] [--design-draws 60]
+    python benchmarks/design_check_rockfill.py [--truths 10] [--design-draws 60] [--seed 2027]
+    python benchmarks/design_check_rockfill.py --merge A.json B.json   # truths of two runs
 
 For each of ``--truths`` synthetic rockfills (the free parameters of
 ``models/rockfill_triaxial.toml`` at table 8.1's Changhe values times exp(0.1 z), the
@@ -17,8 +18,12 @@ noise of ``data/make_triaxial.py``):
 
 The realised contraction is ``ln(sd_before / sd_after)`` of the predicted q over 200
 posterior draws (each simulated); for a Gaussian posterior its expectation is the EIG.
-Writes ``reports/bench/design_check_rockfill.json`` and its report
-``reports/bench/design_check_rockfill/report.html`` after every truth.
+Writes ``reports/bench/design_check_rockfill.json`` (``..._<seed>.json`` for another
+``--seed``: another series of truths) and its report
+``reports/bench/design_check_rockfill/report.html`` after every truth. A truth whose
+calibration falls back to NUTS (Pareto k > 0.7) takes tens of minutes, so two series can
+run side by side (one per core) and ``--merge`` pools their truths into the default JSON
+and its report.
 """
 
 from __future__ import annotations
@@ -102,7 +107,13 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--truths", type=int, default=10)
     parser.add_argument("--design-draws", type=int, default=60)
+    parser.add_argument("--seed", type=int, default=2027, help="the series of truths")
+    parser.add_argument("--merge", nargs="+", type=Path, metavar="JSON",
+                        help="pool the truths of these runs' files and stop")
     args = parser.parse_args(argv)
+    if args.merge:
+        return _merge(args.merge)
+    name = "design_check_rockfill" + ("" if args.seed == 2027 else f"_{args.seed}")
     scene = load_scene(ROOT / "models" / "rockfill_triaxial.toml")
     adapter = TriaxialDesign(scene, load_data(scene))
     design = read_candidates(ROOT / "models" / "design_rockfill.toml", adapter)
@@ -114,7 +125,7 @@ def main(argv=None):
                             str(scene.path))
     sampler = SamplerSettings(method="laplace", draws=600, tune=600, chains=4, cores=2,
                               random_seed=8, progressbar=False)
-    rng = np.random.default_rng(2027)
+    rng = np.random.default_rng(args.seed)
     rows, start = [], time.perf_counter()
     for k in range(args.truths):
         z = rng.standard_normal(len(adapter.parameters))
@@ -144,21 +155,39 @@ def main(argv=None):
         rows.append(row)
         print(k, json.dumps({key: row[key] for key in ("sd_before", "top", "bottom")}),
               f"{time.perf_counter() - start:.0f} s", flush=True)
-        _write(rows, start, adapter, design)  # after every truth: a cut-off run keeps its rows
+        _write(rows, start, adapter, design, name, args.seed)  # a cut-off run keeps its rows
     print(json.dumps(contraction_summary(rows) if len(rows) > 1 else rows, indent=2))
 
 
-def _write(rows, start, adapter, design):
-    from bayesgran.report.design import build_check_report
-
-    result = {"seconds": round(time.perf_counter() - start, 1),
+def _write(rows, start, adapter, design, name, seed):
+    result = {"seconds": round(time.perf_counter() - start, 1), "seed": seed,
               "target": adapter.describe_prediction(design.prediction),
               "summary": contraction_summary(rows) if len(rows) > 1 else None,
               "truths": rows}
+    _save(result, name)
+
+
+def _save(result, name):
+    from bayesgran.report.design import build_check_report
+
     OUT.mkdir(parents=True, exist_ok=True)
-    out = OUT / "design_check_rockfill.json"
+    out = OUT / f"{name}.json"
     out.write_text(json.dumps(result, indent=2) + "\n")
-    build_check_report(out, OUT / "design_check_rockfill")
+    if name == "design_check_rockfill":
+        build_check_report(out, OUT / "design_check_rockfill")
+
+
+def _merge(paths):
+    """One file of the truths of several runs (their seconds summed: wall time of runs
+    side by side is less), as the default JSON and its report."""
+    runs = [json.loads(Path(p).read_text()) for p in paths]
+    rows = [dict(r, seed=run.get("seed", 2027)) for run in runs for r in run["truths"]]
+    result = {"seconds": round(sum(run["seconds"] for run in runs), 1),
+              "seeds": [run.get("seed", 2027) for run in runs], "target": runs[0]["target"],
+              "summary": contraction_summary(rows) if len(rows) > 1 else None,
+              "truths": rows}
+    _save(result, "design_check_rockfill")
+    print(json.dumps(result["summary"], indent=2))
 
 
 if __name__ == "__main__":
