@@ -152,3 +152,22 @@ def test_design_command_on_the_joint_scene_from_the_prior(tmp_path):
         if row.get("sieve"):
             assert row["eig"] > rows[name.removesuffix(" + sieve")]["eig"], name
     assert sum(bool(r.get("sieve")) for r in rows.values()) == 5
+
+
+def test_belief_from_a_posterior_keeps_each_draws_lambda_pi(adapter):
+    """lambda_pi of each belief draw is the same posterior draw's as its constitutive
+    parameters (the posterior here has lambda_pi = G0 / 100 in every draw)."""
+    import arviz as az
+
+    rng = np.random.default_rng(1)
+    post = {p: getattr(CHANGHE_ROCKFILL, p) * np.exp(0.1 * rng.standard_normal((2, 300)))
+            for p in adapter.constitutive}
+    post.update(lambda_pi=post["G0"] / 100.0, concentration=np.full((2, 300), 800.0),
+                sigma_q=np.full((2, 300), 0.03))
+    belief = adapter.belief(50, np.random.default_rng(3), az.from_dict(posterior=post))
+    g0 = adapter.parameters.index("G0")
+    np.testing.assert_allclose(belief.draws[:, -1], belief.draws[:, g0] - np.log(100.0),
+                               rtol=0, atol=1e-12)
+    assert len(np.unique(belief.draws[:, g0])) == 50
+    assert belief.extra["concentration"] == 800.0
+    assert belief.extra["noise"]["sigma_q"] == pytest.approx(0.03)
