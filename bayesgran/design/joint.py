@@ -217,14 +217,20 @@ class JointDesign(TriaxialDesign):
         if prediction["name"] != "lambda_p":
             grads = super().prediction_gradient(prediction, self._triaxial(belief))
             return np.pad(grads, ((0, 0), (0, 1)))
-        _, good, _, d_lam = self._breakage([self._probe(prediction)], belief)
+        _, good, _, d_lam = self._after_probe(prediction, belief)
         return np.where(good[:, :1], d_lam[:, 0], np.nan)
 
     def prediction_values(self, prediction, belief):
         if prediction["name"] != "lambda_p":
             return super().prediction_values(prediction, self._triaxial(belief))
-        _, good, lam, _ = self._breakage([self._probe(prediction)], belief)
+        _, good, lam, _ = self._after_probe(prediction, belief)
         return np.where(good[:, 0], lam[:, 0], np.nan)
+
+    def _after_probe(self, prediction, belief):
+        """:meth:`_breakage` of the prediction's test, simulated once per belief."""
+        return self._once(("lambda_p", tuple(sorted(prediction.items())),
+                           belief.draws.tobytes()),
+                          lambda: self._breakage([self._probe(prediction)], belief))
 
     # --- nested Monte Carlo -----------------------------------------------------------------
     def _sieve_log_likelihood(self, counts, lam, conc):

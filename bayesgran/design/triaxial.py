@@ -124,7 +124,7 @@ class TriaxialDesign:
         self.scene, self.data = scene, data
         self.spec = triaxial_spec(scene)
         self.parameters = self.constitutive = tuple(self.spec.free_in_order)
-        self._compiled = {}
+        self._compiled, self._last = {}, (None, None)
 
     # --- the candidates file ------------------------------------------------------------
     def parse_candidate(self, raw, name, cost, src, where) -> TriaxialCandidate:
@@ -346,29 +346,33 @@ class TriaxialDesign:
                 out[c.name] = np.where(ok[c.name][:, None, None], info, 0.0)
         return out, ok
 
+    def _once(self, key, compute):
+        """``compute()``, kept for the last ``key``: the design asks for a prediction's
+        gradient and its values at the same belief, from one simulation."""
+        if self._last[0] != key:
+            self._last = (key, compute())
+        return self._last[1]
+
+    def _predicted(self, prediction, belief):
+        """(q (S,) in kPa, dq/d ln x (S, p)) of the prediction's test at its axial strain;
+        NaN at a draw whose simulation fails."""
+        probe = TriaxialCandidate("prediction", prediction["kind"], prediction["p0_kPa"],
+                                  prediction["e_init"], prediction["axial_strain"], 1)
+        _, good, end, d_end = self._once(
+            ("q", tuple(sorted(prediction.items())), belief.draws.tobytes()),
+            lambda: self.shear_fisher([probe], belief))
+        return (np.where(good[:, 0], end[:, 0, 0], np.nan),
+                np.where(good[:, :1], d_end[:, 0, 0], np.nan))
+
     def prediction_gradient(self, prediction, belief):
         """d q / d ln x of the prediction's test at its axial strain, (S, p); a draw whose
         simulation fails gets NaN (and is dropped with the candidates' failures)."""
-        probe = TriaxialCandidate("prediction", prediction["kind"], prediction["p0_kPa"],
-                                  prediction["e_init"], prediction["axial_strain"], 1)
-        _, sim = self._simulator([probe], True)
-        grads = np.empty(belief.draws.shape)
-        for s, x in enumerate(np.exp(belief.draws)):
-            _, status, jac = (np.asarray(a) for a in sim(x))
-            grads[s] = jac[0, 0, -1] * x if status[0] == 0 else np.nan
-        return grads
+        return self._predicted(prediction, belief)[1]
 
     def prediction_values(self, prediction, belief):
         """q (kPa) of the prediction's test at its axial strain at each draw, (S,); NaN
         where the simulation fails."""
-        probe = TriaxialCandidate("prediction", prediction["kind"], prediction["p0_kPa"],
-                                  prediction["e_init"], prediction["axial_strain"], 1)
-        _, fwd = self._simulator([probe], False)
-        out = np.empty(len(belief.draws))
-        for s, x in enumerate(np.exp(belief.draws)):
-            y, status = (np.asarray(a) for a in fwd(x))
-            out[s] = y[0, 0, -1] if status[0] == 0 else np.nan
-        return out
+        return self._predicted(prediction, belief)[0]
 
     def nested(self, cands, belief, n_outer, n_inner, rng, target=None):
         """Nested Monte Carlo EIG of each candidate from one forward simulation per draw
