@@ -18,6 +18,7 @@ from bayesgran.cli import main
 from bayesgran.design.evolution import EvolutionDesign, dm_fisher, dm_log_pmf
 from bayesgran.design.plan import Belief, rank_candidates, read_candidates
 from bayesgran.errors import SceneError
+from bayesgran.evolution.laws import Law
 from bayesgran.kinds import get_kind, load_data
 from bayesgran.scene import load_scene
 
@@ -116,6 +117,30 @@ def test_a_curve_informs_two_directions_and_fewer_sieves_teach_less(adapter):
         assert lam[-2] > 1.0 and np.all(np.abs(lam[:-2]) < 1e-6 * lam[-1])
         assert np.linalg.eigvalsh(f - g).min() > -1e-8 * lam[-1]
         assert np.trace(f - g) > 0.01 * np.trace(f)
+
+
+def test_a_draw_whose_law_leaves_its_support_is_a_failed_draw(adapter):
+    """A lambda_p law that falls linearly (a + b (1 - r s/5), as ``linear_br`` does in
+    Br*) is negative at 50 MPa for some draws: those draws are failed draws of the candidate
+    (zero information, out of the nested reference), not floored to a tiny lambda_p."""
+    adapter = copy.copy(adapter)
+    falling = Law("falling", "lambda_p", ("a", "b", "r"), "load",
+                  lambda s, p, xp: p["a"] + p["b"] * (1 - p["r"] * s / 5))
+    adapter.laws = {**adapter.laws, "lambda_p": (falling, *adapter.laws["lambda_p"][1:])}
+    spec = read_candidates(CANDIDATES, adapter)
+    cand = next(c for c in spec.candidates if c.name == "1D compression to 50 MPa")
+    belief = _near_truth(adapter, 200, 0.3, seed=5)
+    v = np.exp(belief.draws)
+    negative = v[:, 0] + v[:, 1] * (1 - v[:, 2] * 10.0) <= 0
+    assert 20 < negative.sum() < 180
+    info, ok = adapter.fisher([cand], belief)
+    assert np.array_equal(ok[cand.name], ~negative)
+    assert np.all(info[cand.name][negative] == 0.0)
+    seen, class_probs = [], adapter.class_probs
+    adapter.class_probs = lambda c, z: seen.append(np.atleast_2d(z)) or class_probs(c, z)
+    adapter.nested([cand], belief, 20, 20, np.random.default_rng(0))
+    z = np.concatenate(seen)
+    assert np.all(np.exp(z[:, 0]) + np.exp(z[:, 1]) * (1 - np.exp(z[:, 2]) * 10.0) > 0)
 
 
 def test_laplace_agrees_with_nested_monte_carlo_from_a_tight_belief(adapter):

@@ -27,6 +27,11 @@ likelihood.
 
 Predictions: ``{ name = "lambda_p", load = L }`` (or kappa_p), the law's value at load L
 in the law's units (e.g. lambda_p after 1D compression to 50 MPa).
+
+A draw whose lambda_p or kappa_p law leaves its support (<= 0, e.g. ``linear_br`` at a
+large Br*) at a candidate's load is a failed draw of that candidate (``failed_draws``):
+the calibration with that curve gives it zero density (``law_support``), so neither
+estimator counts it.
 """
 
 from __future__ import annotations
@@ -208,8 +213,15 @@ class EvolutionDesign:
             params["lambda_ultimate"] = params["lambda_initial"] * params["ultimate_ratio"]
         return law(np.float64(load), params)
 
+    def in_support(self, cand: CompressionCandidate, z) -> np.ndarray:
+        """(S,) True where both laws are finite and positive at the candidate's load."""
+        values = [self.law_value(t, cand.load, z) for t in ("lambda_p", "kappa_p")]
+        return np.logical_and.reduce([np.isfinite(v) & (v > 0) for v in values])
+
     def class_probs(self, cand: CompressionCandidate, z) -> np.ndarray:
-        """Class fractions (S, K + 1) of the candidate's sieve analysis (pan first)."""
+        """Class fractions (S, K + 1) of the candidate's sieve analysis (pan first); a draw
+        outside the laws' support (:meth:`in_support`) gets a placeholder 1e-12 in place
+        of its law value, so its fractions stay finite."""
         from ..inference.sieve import class_probabilities
         from ..psd.models import get_model
 
@@ -230,8 +242,9 @@ class EvolutionDesign:
         for c in cands:
             p = self.class_probs(c, z)
             jac = self._jacobian(lambda v, c=c: self.class_probs(c, v), z)
-            out[c.name] = dm_fisher(jac, p, conc, self.n_units)
-            ok[c.name] = np.all(np.isfinite(out[c.name]), axis=(1, 2))
+            info = dm_fisher(jac, p, conc, self.n_units)
+            ok[c.name] = self.in_support(c, z) & np.all(np.isfinite(info), axis=(1, 2))
+            out[c.name] = np.where(ok[c.name][:, None, None], info, 0.0)
         return out, ok
 
     def prediction_gradient(self, prediction, belief):
@@ -252,7 +265,13 @@ class EvolutionDesign:
             alpha = conc * self.class_probs(c, z[None])[0]
             return r.multinomial(self.n_units, r.dirichlet(alpha))
 
-        return {c.name: nested_mc_eig(
-            belief.draws, lambda z, r, c=c: simulate(c, z, r),
-            lambda y, zs, c=c: dm_log_pmf(y, conc * self.class_probs(c, zs)),
-            n_outer, n_inner, rng, target=target) for c in cands}
+        out = {}
+        for c in cands:
+            good = self.in_support(c, belief.draws)
+            if target is not None:
+                good &= np.all(np.isfinite(np.reshape(target, (len(good), -1))), axis=1)
+            out[c.name] = nested_mc_eig(
+                belief.draws[good], lambda z, r, c=c: simulate(c, z, r),
+                lambda y, zs, c=c: dm_log_pmf(y, conc * self.class_probs(c, zs)),
+                n_outer, n_inner, rng, target=None if target is None else np.asarray(target)[good])
+        return out
