@@ -109,3 +109,29 @@ def test_batch_option_overrides_the_files_batch_and_is_checked(tmp_path, capsys)
     assert main(["design", str(SCENE), "--candidates", str(CANDIDATES), "--out",
                  str(tmp_path / "b0"), "--batch", "0"]) == 2
     assert "--batch must be a whole number >= 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("about", ["all", "prediction"])
+def test_laplace_se_holds_the_error_of_the_belief_covariance(about):
+    """The table's Laplace se is a Bayesian bootstrap over the belief draws. On a
+    linear-Gaussian test (the same information at every draw, so the per-draw se is 0)
+    from 60 draws of a 6-parameter belief, its mean over 80 independent sets of draws is
+    the sd of the EIG over those sets within 30 %."""
+
+    from bayesgran.design.plan import _laplace
+
+    rng = np.random.default_rng(3)
+    p, s = 6, 60
+    a = rng.standard_normal((3, p))
+    fisher = np.broadcast_to(4.0 * a.T @ a, (s, p, p))
+    root = rng.standard_normal((p, p))
+    cov = root @ root.T + 0.5 * np.eye(p)
+    grad = None if about == "all" else rng.standard_normal(p)
+    eigs, ses = [], []
+    for r in range(80):
+        draws = rng.multivariate_normal(np.zeros(p), cov, size=s)
+        assert _laplace(fisher, np.ones(s, bool), draws, grad).se == pytest.approx(0, abs=1e-9)
+        est = _laplace(fisher, np.ones(s, bool), draws, grad, np.random.default_rng(r))
+        eigs.append(est.eig)
+        ses.append(est.se)
+    assert np.mean(ses) == pytest.approx(np.std(eigs, ddof=1), rel=0.3)

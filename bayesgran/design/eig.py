@@ -78,7 +78,8 @@ INNER_ESS_MIN = 10.0
 """Below this median inner ESS a nested Monte Carlo EIG is not used as a reference."""
 
 
-def laplace_eig(fisher: np.ndarray, cov: np.ndarray, target=None) -> EIGEstimate:
+def laplace_eig(fisher: np.ndarray, cov: np.ndarray, target=None,
+                weights=None) -> EIGEstimate:
     """Laplace EIG from the Fisher information of a test at belief draws.
 
     Computed in the belief's whitened coordinates (``cov = L L'``, ``M = L' F L``,
@@ -95,6 +96,8 @@ def laplace_eig(fisher: np.ndarray, cov: np.ndarray, target=None) -> EIGEstimate
     target : None, sequence of int, or array (p,) or (n_draws, p)
         None: all parameters; indices: that subset; a vector: the gradient of a scalar
         prediction (one per draw, or one for all).
+    weights : array (n_draws,), optional
+        Weights of the draws in the average (a bootstrap's); its se is then 0.
     """
     fisher = np.asarray(fisher, float)
     cov = np.asarray(cov, float)
@@ -122,6 +125,8 @@ def laplace_eig(fisher: np.ndarray, cov: np.ndarray, target=None) -> EIGEstimate
             after = np.sum(np.einsum("si,sik->sk", a, half) ** 2, axis=1)
             values = 0.5 * (np.log(before) - np.log(after))
     n = values.size
+    if weights is not None:
+        return EIGEstimate(float(np.average(values, weights=weights)), 0.0, "laplace", n)
     se = float(np.std(values, ddof=1) / np.sqrt(n)) if n > 1 else 0.0
     return EIGEstimate(float(np.mean(values)), se, "laplace", n)
 

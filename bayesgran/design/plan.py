@@ -30,10 +30,11 @@ isotropic ones, where a shear test may be followed by a sieve analysis of its sa
 ``compression`` ones, a new sample loaded to a load and sieved
 (:mod:`~bayesgran.design.evolution`). The belief is the scene's prior, or with ``--from``
 the posterior of a result of the scene, as draws in the log of the parameters. Each
-candidate gets its Laplace EIG about the target (nats, with its Monte Carlo se over the
-draws) and the nested Monte Carlo reference about it (``eig_nested``: the expected log
-ratio of the target's sd, by importance weights of the inner draws; about all parameters
-the nested EIG itself), and both estimators' EIG about all parameters (Laplace and nested
+candidate gets its Laplace EIG about the target (nats, with its se by a Bayesian
+bootstrap over the draws, which also reweighs the belief covariance) and the nested
+Monte Carlo reference about it (``eig_nested``: the expected log ratio of the target's
+sd, by importance weights of the inner draws; about all parameters the nested EIG
+itself), and both estimators' EIG about all parameters (Laplace and nested
 Monte Carlo, :mod:`~bayesgran.design.eig`). Their Spearman rank correlations (about the
 target, and about all parameters) are reported over the candidates where nested Monte
 Carlo is a reference (median inner ESS at least :data:`~bayesgran.design.eig.INNER_ESS_MIN`:
@@ -49,7 +50,7 @@ from __future__ import annotations
 import json
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -179,20 +180,38 @@ def _spearman(a, b) -> float:
     return float(stats.spearmanr(a, b).statistic) if len(a) > 2 else float("nan")
 
 
-def _laplace(fisher, ok, cov, target):
+BOOTSTRAP = 200
+"""Bayesian-bootstrap reweightings of the belief draws behind a Laplace EIG's se."""
+
+
+def _laplace(fisher, ok, draws, target, rng=None):
     """Laplace EIG over the draws where the simulations succeeded (``ok``, and a finite
-    prediction gradient)."""
+    prediction gradient), with the belief covariance of all the draws.
+
+    With ``rng``, its se is the sd over :data:`BOOTSTRAP` Bayesian-bootstrap reweightings
+    of the draws (Dirichlet(1, ..., 1) weights, Rubin 1981), each weighing both the
+    belief covariance and the average: the covariance is estimated from the same draws,
+    and its error, shared by every draw, is left out of the per-draw se of
+    :func:`~bayesgran.design.eig.laplace_eig` (from the rockfill posterior at 60 draws
+    it is ten times that se or more). Continuous weights keep every draw, so the
+    covariance stays full rank with few draws, where resampling would not."""
     if target is not None and np.ndim(target) == 2:
         ok = ok & np.all(np.isfinite(target), axis=1)
         target = target[ok]
-    return laplace_eig(fisher[ok], cov, target)
+    est = laplace_eig(fisher[ok], np.cov(draws.T), target)
+    if rng is None:
+        return est
+    weights = rng.dirichlet(np.ones(len(draws)), size=BOOTSTRAP)
+    boot = [laplace_eig(fisher[ok], np.cov(draws.T, aweights=w), target, w[ok]).eig
+            for w in weights]
+    return replace(est, se=float(np.std(boot, ddof=1)), method="laplace (bootstrap se)")
 
 
 def rank_candidates(spec: DesignSpec, adapter, belief) -> dict:
     """The design's table (JSON-able): per candidate its EIGs, cost and rank; the greedy
     batches; the estimators' rank correlation. ``belief``: the adapter's belief (its
     ``draws``, (S, p) in log parameters)."""
-    rng = np.random.default_rng(spec.seed)
+    rng, boot = np.random.default_rng(spec.seed), np.random.default_rng([spec.seed, 1])
     cov = np.cov(belief.draws.T)
     target = _target(spec, adapter, belief)
     fishers, ok = adapter.fisher(spec.candidates, belief)
@@ -200,8 +219,8 @@ def rank_candidates(spec: DesignSpec, adapter, belief) -> dict:
                             rng, target=_target_values(spec, adapter, belief))
     rows = []
     for c in spec.candidates:
-        fast = _laplace(fishers[c.name], ok[c.name], cov, target)
-        every = _laplace(fishers[c.name], ok[c.name], cov, None)
+        fast = _laplace(fishers[c.name], ok[c.name], belief.draws, target, boot)
+        every = _laplace(fishers[c.name], ok[c.name], belief.draws, None, boot)
         ref = nested[c.name]
         about = ref.target or ref
         rows.append({**c.describe(), "cost_days": c.cost_days,
@@ -222,8 +241,8 @@ def rank_candidates(spec: DesignSpec, adapter, belief) -> dict:
             if c.name not in chosen:
                 members = [*chosen, c.name]
                 both = np.logical_and.reduce([ok[n] for n in members])
-                gains[c.name] = _laplace(sum(fishers[n] for n in members), both, cov,
-                                         target).eig
+                gains[c.name] = _laplace(sum(fishers[n] for n in members), both,
+                                         belief.draws, target).eig
         best = max(gains, key=gains.get)
         chosen.append(best)
         cost = [r["cost_days"] for r in rows if r["name"] in chosen]
@@ -248,8 +267,6 @@ def rank_candidates(spec: DesignSpec, adapter, belief) -> dict:
 def plan(scene, candidates_path, posterior_path=None, batch: int | None = None) -> dict:
     """Rank a candidates file's tests for a scene (module docstring); the design table.
     ``batch``: the largest greedy batch, instead of the file's ``[design] batch``."""
-    from dataclasses import replace
-
     from ..errors import BayesgranError
     from ..kinds import get_kind, load_data
 

@@ -1,7 +1,7 @@
 """The report of a design (``bayesgran design``): which candidate test teaches most.
 
 Built from ``design.json`` alone. Sections: the ranking (expected information gain about
-the target, its Monte Carlo se, cost and information per day), the greedy batches, and
+the target, its bootstrap se, cost and information per day), the greedy batches, and
 the two estimators against each other (EIG about all parameters, Laplace against nested
 Monte Carlo, with their rank correlation).
 
@@ -121,7 +121,7 @@ def build_design_report(design_json, out_dir=None, title: str | None = None) -> 
         design["target"])
     title = title or f"Design: {Path(design['scene']).stem}"
     ranked = sorted(rows, key=lambda r: r["rank"])
-    ranking = table(["candidate", "rank", "EIG about target (nats)", "se",
+    ranking = table(["candidate", "rank", "EIG about target (nats)", "bootstrap se",
                      "nested MC reference (nats)", "cost (days)", "nats per day"],
                     [[cell(escape(r["name"]), "name"), cell(str(r["rank"])), cell(num(r["eig"])),
                       cell(num(r["eig_se"])), _reference_cell(r),
