@@ -2,6 +2,7 @@
 
     python benchmarks/design_check_rockfill.py [--truths 10] [--design-draws 60] [--seed 2027]
     python benchmarks/design_check_rockfill.py --merge A.json B.json   # truths of two runs
+    python benchmarks/design_check_rockfill.py --reference A.json [--reference-draws 200]
 
 For each of ``--truths`` synthetic rockfills (the free parameters of
 ``models/rockfill_triaxial.toml`` at table 8.1's Changhe values times exp(0.1 z), the
@@ -24,6 +25,13 @@ Writes ``reports/bench/design_check_rockfill.json`` (``..._<seed>.json`` for ano
 calibration falls back to NUTS (Pareto k > 0.7) takes tens of minutes, so two series can
 run side by side (one per core) and ``--merge`` pools their truths into the default JSON
 and its report.
+
+``--reference A.json`` replays a run's truths (the same random stream: the same data, the
+same first calibration) and plans again from each first posterior, with the run's
+``--design-draws`` (which must reproduce the stored Laplace EIG) and with
+``--reference-draws`` belief draws, to set the nested Monte Carlo reference about the
+target beside the predicted and the realised contraction of the top and bottom candidates.
+Writes ``reports/bench/design_check_rockfill_reference_<seed>.json``.
 """
 
 from __future__ import annotations
@@ -95,7 +103,6 @@ def _predicted_q(adapter, prediction, idata, n=200, seed=0):
 
 
 def main(argv=None):
-    from bayesgran.constitutive import CHANGHE_ROCKFILL
     from bayesgran.design.plan import rank_candidates, read_candidates
     from bayesgran.design.triaxial import TriaxialCandidate, TriaxialDesign
     from bayesgran.inference.sampler import SamplerSettings
@@ -110,6 +117,9 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=2027, help="the series of truths")
     parser.add_argument("--merge", nargs="+", type=Path, metavar="JSON",
                         help="pool the truths of these runs' files and stop")
+    parser.add_argument("--reference", type=Path, metavar="JSON",
+                        help="replay this run's truths with the nested reference and stop")
+    parser.add_argument("--reference-draws", type=int, default=200)
     args = parser.parse_args(argv)
     if args.merge:
         return _merge(args.merge)
@@ -125,13 +135,12 @@ def main(argv=None):
                             str(scene.path))
     sampler = SamplerSettings(method="laplace", draws=600, tune=600, chains=4, cores=2,
                               random_seed=8, progressbar=False)
+    if args.reference:
+        return _reference(args, adapter, design, by_name, study, sampler)
     rng = np.random.default_rng(args.seed)
     rows, start = [], time.perf_counter()
     for k in range(args.truths):
-        z = rng.standard_normal(len(adapter.parameters))
-        truth = {p: getattr(CHANGHE_ROCKFILL, p) * math.exp(0.1 * zi)
-                 for p, zi in zip(adapter.parameters, z)}
-        truth.update(NOISE)
+        truth = _truth(adapter, rng)
         tests, _, _ = study.simulate(truth, rng)
         with quiet_sampling():
             before = study.calibrate((tests, [], []), sampler)
@@ -149,6 +158,8 @@ def main(argv=None):
             q_after = _predicted_q(adapter, design.prediction, after)
             row[label] = {"candidate": cand_row["name"], "predicted_eig": cand_row["eig"],
                           "predicted_eig_se": cand_row["eig_se"],
+                          "reference_eig": cand_row["eig_nested"],
+                          "reference_eig_se": cand_row["eig_nested_se"],
                           "sd_after": float(q_after.std()),
                           "realised": math.log(row["sd_before"] / q_after.std()),
                           "method": after.sample_stats.attrs.get("method")}
@@ -157,6 +168,54 @@ def main(argv=None):
               f"{time.perf_counter() - start:.0f} s", flush=True)
         _write(rows, start, adapter, design, name, args.seed)  # a cut-off run keeps its rows
     print(json.dumps(contraction_summary(rows) if len(rows) > 1 else rows, indent=2))
+
+
+def _truth(adapter, rng):
+    """One synthetic rockfill: Changhe values times exp(0.1 z), and the noise sds."""
+    from bayesgran.constitutive import CHANGHE_ROCKFILL
+
+    z = rng.standard_normal(len(adapter.parameters))
+    return {**{p: getattr(CHANGHE_ROCKFILL, p) * math.exp(0.1 * zi)
+               for p, zi in zip(adapter.parameters, z)}, **NOISE}
+
+
+def _reference(args, adapter, design, by_name, study, sampler):
+    """Replay a run's truths: plan again from each first posterior, with the nested
+    reference about the target (module docstring)."""
+    from bayesgran.design.plan import rank_candidates
+    from bayesgran.study.replicate import quiet_sampling
+
+    run = json.loads(args.reference.read_text())
+    seed = run.get("seed", 2027)
+    rng, rows, start = np.random.default_rng(seed), [], time.perf_counter()
+    for k, stored in enumerate(run["truths"]):
+        truth = _truth(adapter, rng)
+        assert all(math.isclose(truth[p], stored["truth"][p], rel_tol=1e-12) for p in truth)
+        tests, _, _ = study.simulate(truth, rng)
+        with quiet_sampling():
+            before = study.calibrate((tests, [], []), sampler)
+        row = {"sd_before": stored["sd_before"]}
+        for draws in (design.draws, args.reference_draws):
+            belief = adapter.belief(draws, np.random.default_rng(k), before)
+            table = rank_candidates(replace(design, draws=draws), adapter, belief)
+            by_row = {r["name"]: r for r in table["candidates"]}
+            for label in ("top", "bottom"):
+                r = by_row[stored[label]["candidate"]]
+                row.setdefault(label, {"candidate": r["name"],
+                                       "realised": stored[label]["realised"],
+                                       "stored_eig": stored[label]["predicted_eig"]})
+                row[label][f"draws_{draws}"] = {
+                    key: r[key] for key in ("eig", "eig_se", "eig_nested", "eig_nested_se",
+                                            "nested_inner_ess", "nested_reliable")}
+        for label in ("top", "bottom"):   # the run's random stream: its candidates' data
+            _simulate(study, by_name[stored[label]["candidate"]], truth, rng)
+        rows.append(row)
+        print(k, json.dumps(row), f"{time.perf_counter() - start:.0f} s", flush=True)
+        OUT.mkdir(parents=True, exist_ok=True)
+        (OUT / f"design_check_rockfill_reference_{seed}.json").write_text(
+            json.dumps({"seed": seed, "design_draws": design.draws,
+                        "reference_draws": args.reference_draws, "truths": rows},
+                       indent=2) + "\n")
 
 
 def _write(rows, start, adapter, design, name, seed):
