@@ -3,6 +3,7 @@
     python benchmarks/design_check_rockfill.py [--truths 10] [--design-draws 60] [--seed 2027]
     python benchmarks/design_check_rockfill.py --merge A.json B.json   # truths of two runs
     python benchmarks/design_check_rockfill.py --reference A.json [--reference-draws 200]
+        [--before-nuts] [--only K ...]
 
 For each of ``--truths`` synthetic rockfills (the free parameters of
 ``models/rockfill_triaxial.toml`` at table 8.1's Changhe values times exp(0.1 z), the
@@ -31,7 +32,10 @@ same first calibration) and plans again from each first posterior, with the run'
 ``--design-draws`` (which must reproduce the stored Laplace EIG) and with
 ``--reference-draws`` belief draws, to set the nested Monte Carlo reference about the
 target beside the predicted and the realised contraction of the top and bottom candidates.
-Writes ``reports/bench/design_check_rockfill_reference_<seed>.json``.
+With ``--before-nuts`` each first programme is also calibrated by NUTS (whatever its
+Pareto k), for the sd of the target before by both methods (with NUTS' largest R-hat and
+its divergences); ``--only K ...`` replays just those truths. Writes
+``reports/bench/design_check_rockfill_reference_<seed>[_nuts][_K].json``.
 """
 
 from __future__ import annotations
@@ -120,6 +124,10 @@ def main(argv=None):
     parser.add_argument("--reference", type=Path, metavar="JSON",
                         help="replay this run's truths with the nested reference and stop")
     parser.add_argument("--reference-draws", type=int, default=200)
+    parser.add_argument("--before-nuts", action="store_true",
+                        help="with --reference: also calibrate each first programme by NUTS")
+    parser.add_argument("--only", type=int, nargs="+", metavar="K",
+                        help="with --reference: replay only these truths (0-based)")
     args = parser.parse_args(argv)
     if args.merge:
         return _merge(args.merge)
@@ -182,40 +190,56 @@ def _truth(adapter, rng):
 def _reference(args, adapter, design, by_name, study, sampler):
     """Replay a run's truths: plan again from each first posterior, with the nested
     reference about the target (module docstring)."""
-    from bayesgran.design.plan import rank_candidates
-    from bayesgran.study.replicate import quiet_sampling
-
     run = json.loads(args.reference.read_text())
     seed = run.get("seed", 2027)
+    suffix = "_nuts" * args.before_nuts + "".join(f"_{k}" for k in args.only or ())
     rng, rows, start = np.random.default_rng(seed), [], time.perf_counter()
     for k, stored in enumerate(run["truths"]):
         truth = _truth(adapter, rng)
         assert all(math.isclose(truth[p], stored["truth"][p], rel_tol=1e-12) for p in truth)
         tests, _, _ = study.simulate(truth, rng)
-        with quiet_sampling():
-            before = study.calibrate((tests, [], []), sampler)
-        row = {"sd_before": stored["sd_before"]}
-        for draws in (design.draws, args.reference_draws):
-            belief = adapter.belief(draws, np.random.default_rng(k), before)
-            table = rank_candidates(replace(design, draws=draws), adapter, belief)
-            by_row = {r["name"]: r for r in table["candidates"]}
-            for label in ("top", "bottom"):
-                r = by_row[stored[label]["candidate"]]
-                row.setdefault(label, {"candidate": r["name"],
-                                       "realised": stored[label]["realised"],
-                                       "stored_eig": stored[label]["predicted_eig"]})
-                row[label][f"draws_{draws}"] = {
-                    key: r[key] for key in ("eig", "eig_se", "eig_nested", "eig_nested_se",
-                                            "nested_inner_ess", "nested_reliable")}
+        if args.only is None or k in args.only:
+            rows.append(_replay(k, stored, tests, args, adapter, design, study, sampler))
+            print(k, json.dumps(rows[-1]), f"{time.perf_counter() - start:.0f} s", flush=True)
+            OUT.mkdir(parents=True, exist_ok=True)
+            (OUT / f"design_check_rockfill_reference_{seed}{suffix}.json").write_text(
+                json.dumps({"seed": seed, "design_draws": design.draws,
+                            "reference_draws": args.reference_draws, "truths": rows},
+                           indent=2) + "\n")
         for label in ("top", "bottom"):   # the run's random stream: its candidates' data
             _simulate(study, by_name[stored[label]["candidate"]], truth, rng)
-        rows.append(row)
-        print(k, json.dumps(row), f"{time.perf_counter() - start:.0f} s", flush=True)
-        OUT.mkdir(parents=True, exist_ok=True)
-        (OUT / f"design_check_rockfill_reference_{seed}.json").write_text(
-            json.dumps({"seed": seed, "design_draws": design.draws,
-                        "reference_draws": args.reference_draws, "truths": rows},
-                       indent=2) + "\n")
+
+
+def _replay(k, stored, tests, args, adapter, design, study, sampler):
+    """One replayed truth's row: the first calibration again, and the design from it at
+    the run's and at the reference's number of draws."""
+    import arviz as az
+
+    from bayesgran.design.plan import rank_candidates
+    from bayesgran.study.replicate import quiet_sampling
+
+    with quiet_sampling():
+        before = study.calibrate((tests, [], []), sampler)
+    row = {"truth": k, "sd_before": stored["sd_before"],
+           "method_before": before.sample_stats.attrs.get("method")}
+    if args.before_nuts:
+        with quiet_sampling():
+            nuts = study.calibrate((tests, [], []), replace(sampler, method="nuts"))
+        row["sd_before_nuts"] = float(_predicted_q(adapter, design.prediction, nuts).std())
+        row["nuts_rhat_max"] = float(az.rhat(nuts).to_array().max())
+        row["nuts_divergences"] = int(nuts.sample_stats["diverging"].sum())
+    for draws in (design.draws, args.reference_draws):
+        belief = adapter.belief(draws, np.random.default_rng(k), before)
+        table = rank_candidates(replace(design, draws=draws), adapter, belief)
+        by_row = {r["name"]: r for r in table["candidates"]}
+        for label in ("top", "bottom"):
+            r = by_row[stored[label]["candidate"]]
+            row.setdefault(label, {"candidate": r["name"], "realised": stored[label]["realised"],
+                                   "stored_eig": stored[label]["predicted_eig"]})
+            row[label][f"draws_{draws}"] = {
+                key: r[key] for key in ("eig", "eig_se", "eig_nested", "eig_nested_se",
+                                        "nested_inner_ess", "nested_reliable")}
+    return row
 
 
 def _write(rows, start, adapter, design, name, seed):

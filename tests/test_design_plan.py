@@ -117,7 +117,6 @@ def test_laplace_se_holds_the_error_of_the_belief_covariance(about):
     linear-Gaussian test (the same information at every draw, so the per-draw se is 0)
     from 60 draws of a 6-parameter belief, its mean over 80 independent sets of draws is
     the sd of the EIG over those sets within 30 %."""
-
     from bayesgran.design.plan import _laplace
 
     rng = np.random.default_rng(3)
