@@ -1,6 +1,7 @@
 """Does the top-ranked triaxial candidate teach what the design predicted? (issue 19, item 3)
 
     python benchmarks/design_check_rockfill.py [--truths 10] [--design-draws 60] [--seed 2027]
+        [--method nuts]
     python benchmarks/design_check_rockfill.py --merge A.json B.json   # truths of two runs
     python benchmarks/design_check_rockfill.py --reference A.json [--reference-draws 200]
         [--before-nuts] [--only K ...]
@@ -25,7 +26,8 @@ Writes ``reports/bench/design_check_rockfill.json`` (``..._<seed>.json`` for ano
 ``reports/bench/design_check_rockfill/report.html`` after every truth. A truth whose
 calibration falls back to NUTS (Pareto k > 0.7) takes tens of minutes, so two series can
 run side by side (one per core) and ``--merge`` pools their truths into the default JSON
-and its report.
+and its report. ``--method nuts`` calibrates every programme by NUTS (``..._nuts.json``):
+the first posteriors by Laplace + PSIS can be narrower than NUTS's in the target.
 
 ``--reference A.json`` replays a run's truths (the same random stream: the same data, the
 same first calibration) and plans again from each first posterior, with the run's
@@ -119,6 +121,9 @@ def main(argv=None):
     parser.add_argument("--truths", type=int, default=10)
     parser.add_argument("--design-draws", type=int, default=60)
     parser.add_argument("--seed", type=int, default=2027, help="the series of truths")
+    parser.add_argument("--method", choices=("laplace", "nuts"), default="laplace",
+                        help="every calibration's method (default: the scene's Laplace + "
+                             "PSIS, NUTS where Pareto k > 0.7)")
     parser.add_argument("--merge", nargs="+", type=Path, metavar="JSON",
                         help="pool the truths of these runs' files and stop")
     parser.add_argument("--reference", type=Path, metavar="JSON",
@@ -131,7 +136,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.merge:
         return _merge(args.merge)
-    name = "design_check_rockfill" + ("" if args.seed == 2027 else f"_{args.seed}")
+    name = ("design_check_rockfill" + ("" if args.seed == 2027 else f"_{args.seed}")
+            + ("" if args.method == "laplace" else f"_{args.method}"))
     scene = load_scene(ROOT / "models" / "rockfill_triaxial.toml")
     adapter = TriaxialDesign(scene, load_data(scene))
     design = read_candidates(ROOT / "models" / "design_rockfill.toml", adapter)
@@ -141,7 +147,7 @@ def main(argv=None):
             TriaxialCandidate("U400", "undrained", 400.0, 0.35)]
     study = TriaxialAdapter(adapter.spec, tuple(_test(c) for c in base), (), "pymc",
                             str(scene.path))
-    sampler = SamplerSettings(method="laplace", draws=600, tune=600, chains=4, cores=2,
+    sampler = SamplerSettings(method=args.method, draws=600, tune=600, chains=4, cores=2,
                               random_seed=8, progressbar=False)
     if args.reference:
         return _reference(args, adapter, design, by_name, study, sampler)
@@ -174,7 +180,7 @@ def main(argv=None):
         rows.append(row)
         print(k, json.dumps({key: row[key] for key in ("sd_before", "top", "bottom")}),
               f"{time.perf_counter() - start:.0f} s", flush=True)
-        _write(rows, start, adapter, design, name, args.seed)  # a cut-off run keeps its rows
+        _write(rows, start, adapter, design, name, args)  # a cut-off run keeps its rows
     print(json.dumps(contraction_summary(rows) if len(rows) > 1 else rows, indent=2))
 
 
@@ -242,8 +248,9 @@ def _replay(k, stored, tests, args, adapter, design, study, sampler):
     return row
 
 
-def _write(rows, start, adapter, design, name, seed):
-    result = {"seconds": round(time.perf_counter() - start, 1), "seed": seed,
+def _write(rows, start, adapter, design, name, args):
+    result = {"seconds": round(time.perf_counter() - start, 1), "seed": args.seed,
+              "method": args.method,
               "target": adapter.describe_prediction(design.prediction),
               "summary": contraction_summary(rows) if len(rows) > 1 else None,
               "truths": rows}
@@ -264,9 +271,14 @@ def _merge(paths):
     """One file of the truths of several runs (their seconds summed: wall time of runs
     side by side is less), as the default JSON and its report."""
     runs = [json.loads(Path(p).read_text()) for p in paths]
+    methods = {run.get("method", "laplace") for run in runs}
+    if len(methods) > 1:
+        raise SystemExit(f"the runs calibrate by different methods {sorted(methods)}: "
+                         "merge the runs of one method")
     rows = [dict(r, seed=run.get("seed", 2027)) for run in runs for r in run["truths"]]
     result = {"seconds": round(sum(run["seconds"] for run in runs), 1),
-              "seeds": [run.get("seed", 2027) for run in runs], "target": runs[0]["target"],
+              "seeds": [run.get("seed", 2027) for run in runs], "method": methods.pop(),
+              "target": runs[0]["target"],
               "summary": contraction_summary(rows) if len(rows) > 1 else None,
               "truths": rows}
     _save(result, "design_check_rockfill")
