@@ -46,8 +46,8 @@ from typing import Callable
 import numpy as np
 from scipy.special import logsumexp
 
-__all__ = ["EIGEstimate", "INNER_ESS_MIN", "laplace_eig", "nested_mc_eig",
-           "nested_mc_eig_gaussian", "linear_gaussian_eig"]
+__all__ = ["EIGEstimate", "INNER_ESS_MIN", "laplace_eig", "laplace_eig_values",
+           "nested_mc_eig", "nested_mc_eig_gaussian", "linear_gaussian_eig", "weighted_cov"]
 
 
 @dataclass(frozen=True)
@@ -78,14 +78,9 @@ INNER_ESS_MIN = 10.0
 """Below this median inner ESS a nested Monte Carlo EIG is not used as a reference."""
 
 
-def laplace_eig(fisher: np.ndarray, cov: np.ndarray, target=None,
-                weights=None) -> EIGEstimate:
-    """Laplace EIG from the Fisher information of a test at belief draws.
-
-    Computed in the belief's whitened coordinates (``cov = L L'``, ``M = L' F L``,
-    symmetric, eigenvalues clipped at 0), so a test far more informative than the
-    belief (M's eigenvalues 1e10) stays finite: ``EIG = 1/2 sum log(1 + eig M)`` and the
-    posterior covariance ``L (I + M)^-1 L'``.
+def laplace_eig(fisher: np.ndarray, cov: np.ndarray, target=None) -> EIGEstimate:
+    """Laplace EIG from the Fisher information of a test at belief draws: the mean of
+    :func:`laplace_eig_values` over the draws, with their Monte Carlo se.
 
     Parameters
     ----------
@@ -96,39 +91,56 @@ def laplace_eig(fisher: np.ndarray, cov: np.ndarray, target=None,
     target : None, sequence of int, or array (p,) or (n_draws, p)
         None: all parameters; indices: that subset; a vector: the gradient of a scalar
         prediction (one per draw, or one for all).
-    weights : array (n_draws,), optional
-        Weights of the draws in the average (a bootstrap's); its se is then 0.
+    """
+    values = laplace_eig_values(fisher, cov, target)
+    n = values.size
+    se = float(np.std(values, ddof=1) / np.sqrt(n)) if n > 1 else 0.0
+    return EIGEstimate(float(np.mean(values)), se, "laplace", n)
+
+
+def laplace_eig_values(fisher: np.ndarray, cov: np.ndarray, target=None) -> np.ndarray:
+    """The Laplace EIG at each draw, (..., n_draws), for one belief covariance (p, p) or a
+    stack of them (..., p, p) (a bootstrap's); ``fisher`` and ``target`` as in
+    :func:`laplace_eig`.
+
+    Computed in the belief's whitened coordinates (``cov = L L'``, ``M = L' F L``,
+    symmetric, eigenvalues clipped at 0), so a test far more informative than the
+    belief (M's eigenvalues 1e10) stays finite: ``EIG = 1/2 sum log(1 + eig M)`` and the
+    posterior covariance ``L (I + M)^-1 L'``.
     """
     fisher = np.asarray(fisher, float)
     cov = np.asarray(cov, float)
     if fisher.ndim == 2:
         fisher = fisher[None]
-    p = cov.shape[0]
-    chol = np.linalg.cholesky(cov)
-    m = np.einsum("ji,sjk,kl->sil", chol, fisher, chol)
-    lam, vec = np.linalg.eigh(0.5 * (m + np.swapaxes(m, 1, 2)))
+    p = cov.shape[-1]
+    chol = np.linalg.cholesky(cov)[..., None, :, :]                 # (..., 1, p, p)
+    m = np.swapaxes(chol, -1, -2) @ fisher @ chol                      # (..., S, p, p)
+    lam, vec = np.linalg.eigh(0.5 * (m + np.swapaxes(m, -1, -2)))
     lam = np.clip(lam, 0.0, None)
     if target is None:
-        values = 0.5 * np.log1p(lam).sum(axis=1)
-    else:
-        # posterior covariance L V diag(1/(1 + lam)) V' L'
-        half = np.einsum("ij,sjk->sik", chol, vec) / np.sqrt(1.0 + lam)[:, None, :]
-        if np.ndim(target) >= 1 and np.asarray(target).dtype.kind in "iu":
-            idx = np.asarray(target)
-            rows = half[:, idx, :]
-            post = np.einsum("sik,sjk->sij", rows, rows)
-            before = np.linalg.slogdet(cov[np.ix_(idx, idx)])[1]
-            values = 0.5 * (before - np.linalg.slogdet(post)[1])
-        else:
-            a = np.broadcast_to(np.asarray(target, float), (fisher.shape[0], p))
-            before = np.einsum("si,ij,sj->s", a, cov, a)
-            after = np.sum(np.einsum("si,sik->sk", a, half) ** 2, axis=1)
-            values = 0.5 * (np.log(before) - np.log(after))
-    n = values.size
-    if weights is not None:
-        return EIGEstimate(float(np.average(values, weights=weights)), 0.0, "laplace", n)
-    se = float(np.std(values, ddof=1) / np.sqrt(n)) if n > 1 else 0.0
-    return EIGEstimate(float(np.mean(values)), se, "laplace", n)
+        return 0.5 * np.log1p(lam).sum(axis=-1)
+    # posterior covariance L V diag(1/(1 + lam)) V' L'
+    half = (chol @ vec) / np.sqrt(1.0 + lam)[..., None, :]
+    if np.ndim(target) >= 1 and np.asarray(target).dtype.kind in "iu":
+        idx = np.asarray(target)
+        rows = half[..., idx, :]
+        post = rows @ np.swapaxes(rows, -1, -2)
+        before = np.linalg.slogdet(cov[..., idx[:, None], idx])[1][..., None]
+        return 0.5 * (before - np.linalg.slogdet(post)[1])
+    a = np.broadcast_to(np.asarray(target, float), (fisher.shape[0], p))
+    before = np.einsum("si,...ij,sj->...s", a, cov, a)
+    after = np.sum((a[:, None, :] @ half)[..., 0, :] ** 2, axis=-1)
+    return 0.5 * (np.log(before) - np.log(after))
+
+
+def weighted_cov(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Covariance (..., d, d) of ``values`` (k, d) under weights (..., k), normalised, with
+    the reliability-weights correction 1/(1 - sum w^2) (ddof = 1 for equal weights;
+    ``numpy.cov``'s ``aweights``), which removes the leading O(1/ESS) bias."""
+    w = weights / weights.sum(axis=-1, keepdims=True)
+    centred = values - (w @ values)[..., None, :]
+    cov = np.swapaxes(centred * w[..., None], -1, -2) @ centred
+    return cov / np.maximum(1.0 - np.sum(w * w, axis=-1), 1e-12)[..., None, None]
 
 
 def _inner_ess(ll: np.ndarray) -> float:
@@ -137,14 +149,10 @@ def _inner_ess(ll: np.ndarray) -> float:
 
 
 def _weighted_logdet(ll: np.ndarray, values: np.ndarray, floor: np.ndarray) -> float:
-    """log det of the covariance of ``values`` (k, d) weighted by exp(ll) (k,), with the
-    reliability-weights correction 1/(1 - sum w^2) (w normalised; ddof = 1 for equal
-    weights), which removes the leading O(1/ESS) bias; each variance floored at
-    ``floor`` (d,), so one dominant draw gives a large finite value."""
-    w = np.exp(ll - ll.max())
-    w /= w.sum()
-    centred = values - w @ values
-    cov = np.einsum("k,ki,kj->ij", w, centred, centred) / max(1.0 - np.sum(w * w), 1e-12)
+    """log det of the covariance of ``values`` (k, d) weighted by exp(ll) (k,)
+    (:func:`weighted_cov`); each variance floored at ``floor`` (d,), so one dominant draw
+    gives a large finite value."""
+    cov = weighted_cov(values, np.exp(ll - ll.max()))
     cov[np.diag_indices_from(cov)] = np.maximum(np.diag(cov), floor)
     return float(np.linalg.slogdet(cov)[1])
 
@@ -190,9 +198,10 @@ def nested_mc_eig(draws: np.ndarray, simulate: Callable, log_likelihood: Callabl
         Count the outer draw among the inner ones (the lower-variance, bounded form).
     target : array (n_draws,) or (n_draws, d), optional
         The target's values at the draws: the estimate about it is returned as the
-        result's ``target`` (module docstring).
+        result's ``target`` (module docstring). Draws where it is not finite (its
+        simulation failed) are left out of both estimates.
     """
-    draws = np.asarray(draws, float)
+    draws, target = _where_target_defined(target, np.asarray(draws, float))
     values, ess = np.empty(n_outer), np.empty(n_outer)
     about = None if target is None else _TargetContraction(target)
     for n in range(n_outer):
@@ -207,6 +216,16 @@ def nested_mc_eig(draws: np.ndarray, simulate: Callable, log_likelihood: Callabl
         if about is not None:
             about.add(ll[1:], rows)
     return _nested_result(values, ess, n_inner, about)
+
+
+def _where_target_defined(target, *arrays):
+    """``(*arrays, target)`` at the rows (draws) where ``target`` is finite; all of them
+    without a target."""
+    if target is None:
+        return (*arrays, None)
+    target = np.asarray(target, float)
+    keep = np.all(np.isfinite(target.reshape(len(target), -1)), axis=1)
+    return (*(a[keep] for a in arrays), target[keep])
 
 
 def _nested_result(values, ess, n_inner, about) -> EIGEstimate:
@@ -228,7 +247,8 @@ def nested_mc_eig_gaussian(mean: np.ndarray, sd: np.ndarray, n_outer: int, n_inn
     """
     from scipy import stats
 
-    mean, sd = np.asarray(mean, float), np.asarray(sd, float)
+    mean, sd, target = _where_target_defined(target, np.asarray(mean, float),
+                                             np.asarray(sd, float))
     k = len(mean)
     values, ess = np.empty(n_outer), np.empty(n_outer)
     about = None if target is None else _TargetContraction(target)

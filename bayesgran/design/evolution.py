@@ -268,8 +268,6 @@ class EvolutionDesign:
         out = {}
         for c in cands:
             good = self.in_support(c, belief.draws)
-            if target is not None:
-                good &= np.all(np.isfinite(np.reshape(target, (len(good), -1))), axis=1)
             out[c.name] = nested_mc_eig(
                 belief.draws[good], lambda z, r, c=c: simulate(c, z, r),
                 lambda y, zs, c=c: dm_log_pmf(y, conc * self.class_probs(c, zs)),

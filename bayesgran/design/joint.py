@@ -268,8 +268,6 @@ class JointDesign(TriaxialDesign):
             lam = self.lambda_pc(np.array([y[2, t, last[t]] for y, _ in runs]), lambda_pi)
             good = (np.array([st[t] == 0 for _, st in runs]) & np.all(np.isfinite(mean), 1)
                     & (lam > 0))
-            if target is not None:
-                good &= np.all(np.isfinite(np.reshape(target, (len(target), -1))), axis=1)
             mean, sd, lam = mean[good], sd[good], lam[good]
             kappa = self._kappa_draws(len(lam))
 

@@ -56,7 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
-from .eig import INNER_ESS_MIN, laplace_eig
+from .eig import INNER_ESS_MIN, laplace_eig, laplace_eig_values, weighted_cov
 
 __all__ = ["Belief", "DesignSpec", "number", "read_candidates", "rank_candidates", "plan",
            "write_design"]
@@ -202,8 +202,9 @@ def _laplace(fisher, ok, draws, target, rng=None):
     if rng is None:
         return est
     weights = rng.dirichlet(np.ones(len(draws)), size=BOOTSTRAP)
-    boot = [laplace_eig(fisher[ok], np.cov(draws.T, aweights=w), target, w[ok]).eig
-            for w in weights]
+    values = np.concatenate([laplace_eig_values(fisher[ok], weighted_cov(draws, w), target)
+                             for w in np.array_split(weights, 8)])   # (BOOTSTRAP, S ok)
+    boot = np.average(values, axis=1, weights=weights[:, ok])
     return replace(est, se=float(np.std(boot, ddof=1)), method="laplace (bootstrap se)")
 
 

@@ -405,9 +405,6 @@ class TriaxialDesign:
                 means[c.name], good[c.name] = self._oed_draws(c, belief, False)
             if c.kind in COMPRESSION_KINDS:
                 sds[c.name] = np.full_like(means[c.name], noise["sigma_e"])
-        if target is not None:
-            finite = np.all(np.isfinite(np.reshape(target, (len(target), -1))), axis=1)
-            good = {name: ok & finite for name, ok in good.items()}
         return {c.name: nested_mc_eig_gaussian(
             means[c.name][good[c.name]], sds[c.name][good[c.name]], n_outer, n_inner, rng,
             target=None if target is None else np.asarray(target)[good[c.name]])
