@@ -1,7 +1,7 @@
 """Does the top-ranked triaxial candidate teach what the design predicted? (issue 19, item 3)
 
     python benchmarks/design_check_rockfill.py [--truths 10] [--design-draws 60] [--seed 2027]
-        [--method nuts]
+        [--method nuts [--chains 2]]
     python benchmarks/design_check_rockfill.py --merge A.json B.json   # truths of two runs
     python benchmarks/design_check_rockfill.py --reference A.json [--reference-draws 200]
         [--before-nuts] [--only K ...]
@@ -124,6 +124,8 @@ def main(argv=None):
     parser.add_argument("--method", choices=("laplace", "nuts"), default="laplace",
                         help="every calibration's method (default: the scene's Laplace + "
                              "PSIS, NUTS where Pareto k > 0.7)")
+    parser.add_argument("--chains", type=int, default=4,
+                        help="NUTS chains of 600 tuning + 600 draws (2 at a time on 2 cores)")
     parser.add_argument("--merge", nargs="+", type=Path, metavar="JSON",
                         help="pool the truths of these runs' files and stop")
     parser.add_argument("--reference", type=Path, metavar="JSON",
@@ -147,7 +149,8 @@ def main(argv=None):
             TriaxialCandidate("U400", "undrained", 400.0, 0.35)]
     study = TriaxialAdapter(adapter.spec, tuple(_test(c) for c in base), (), "pymc",
                             str(scene.path))
-    sampler = SamplerSettings(method=args.method, draws=600, tune=600, chains=4, cores=2,
+    sampler = SamplerSettings(method=args.method, draws=600, tune=600, chains=args.chains,
+                               cores=2,
                               random_seed=8, progressbar=False)
     if args.reference:
         return _reference(args, adapter, design, by_name, study, sampler)
@@ -163,8 +166,7 @@ def main(argv=None):
         ranked = sorted(table["candidates"], key=lambda r: r["rank"])
         q_before = _predicted_q(adapter, design.prediction, before)
         row = {"truth": truth, "sd_before": float(q_before.std()),
-               "ranking": [r["name"] for r in ranked],
-               "method_before": before.sample_stats.attrs.get("method")}
+               "ranking": [r["name"] for r in ranked], **_diagnostics(before, "_before")}
         for label, cand_row in (("top", ranked[0]), ("bottom", ranked[-1])):
             extra_tests, extra_iso = _simulate(study, by_name[cand_row["name"]], truth, rng)
             with quiet_sampling():
@@ -176,12 +178,24 @@ def main(argv=None):
                           "reference_eig_se": cand_row["eig_nested_se"],
                           "sd_after": float(q_after.std()),
                           "realised": math.log(row["sd_before"] / q_after.std()),
-                          "method": after.sample_stats.attrs.get("method")}
+                          **_diagnostics(after)}
         rows.append(row)
         print(k, json.dumps({key: row[key] for key in ("sd_before", "top", "bottom")}),
               f"{time.perf_counter() - start:.0f} s", flush=True)
         _write(rows, start, adapter, design, name, args)  # a cut-off run keeps its rows
     print(json.dumps(contraction_summary(rows) if len(rows) > 1 else rows, indent=2))
+
+
+def _diagnostics(idata, suffix=""):
+    """The calibration's method and, for NUTS, its largest R-hat and its divergences."""
+    import arviz as az
+
+    method = idata.sample_stats.attrs.get("method")
+    out = {f"method{suffix}": method}
+    if method.startswith("nuts"):
+        out[f"rhat_max{suffix}"] = float(az.rhat(idata).to_array().max())
+        out[f"divergences{suffix}"] = int(idata.sample_stats["diverging"].sum())
+    return out
 
 
 def _truth(adapter, rng):
@@ -219,21 +233,17 @@ def _reference(args, adapter, design, by_name, study, sampler):
 def _replay(k, stored, tests, args, adapter, design, study, sampler):
     """One replayed truth's row: the first calibration again, and the design from it at
     the run's and at the reference's number of draws."""
-    import arviz as az
-
     from bayesgran.design.plan import rank_candidates
     from bayesgran.study.replicate import quiet_sampling
 
     with quiet_sampling():
         before = study.calibrate((tests, [], []), sampler)
-    row = {"truth": k, "sd_before": stored["sd_before"],
-           "method_before": before.sample_stats.attrs.get("method")}
+    row = {"truth": k, "sd_before": stored["sd_before"], **_diagnostics(before, "_before")}
     if args.before_nuts:
         with quiet_sampling():
             nuts = study.calibrate((tests, [], []), replace(sampler, method="nuts"))
         row["sd_before_nuts"] = float(_predicted_q(adapter, design.prediction, nuts).std())
-        row["nuts_rhat_max"] = float(az.rhat(nuts).to_array().max())
-        row["nuts_divergences"] = int(nuts.sample_stats["diverging"].sum())
+        row.update(_diagnostics(nuts, "_nuts"))
     for draws in (design.draws, args.reference_draws):
         belief = adapter.belief(draws, np.random.default_rng(k), before)
         table = rank_candidates(replace(design, draws=draws), adapter, belief)
@@ -250,7 +260,7 @@ def _replay(k, stored, tests, args, adapter, design, study, sampler):
 
 def _write(rows, start, adapter, design, name, args):
     result = {"seconds": round(time.perf_counter() - start, 1), "seed": args.seed,
-              "method": args.method,
+              "method": args.method, "chains": args.chains,
               "target": adapter.describe_prediction(design.prediction),
               "summary": contraction_summary(rows) if len(rows) > 1 else None,
               "truths": rows}
