@@ -56,6 +56,7 @@ from bayesgran.design.check import contraction_summary
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "reports" / "bench"
 NOISE = {"sigma_q": 0.02, "sigma_eps_v": 0.03, "sigma_u": 0.03, "sigma_e": 0.002}
+IS_BELIEF, IS_OUTER, IS_INNER = 1000, 100, 50   # the Laplace importance-sampling reference
 
 
 def _test(cand):
@@ -167,7 +168,10 @@ def main(argv=None):
         q_before = _predicted_q(adapter, design.prediction, before)
         row = {"truth": truth, "sd_before": float(q_before.std()),
                "ranking": [r["name"] for r in ranked], **_diagnostics(before, "_before")}
-        for label, cand_row in (("top", ranked[0]), ("bottom", ranked[-1])):
+        ends = (("top", ranked[0]), ("bottom", ranked[-1]))
+        reference = _is_reference(adapter, design, before,
+                                  [by_name[r["name"]] for _, r in ends], k)
+        for label, cand_row in ends:
             extra_tests, extra_iso = _simulate(study, by_name[cand_row["name"]], truth, rng)
             with quiet_sampling():
                 after = study.calibrate((tests + extra_tests, extra_iso, []), sampler)
@@ -176,6 +180,7 @@ def main(argv=None):
                           "predicted_eig_se": cand_row["eig_se"],
                           "reference_eig": cand_row["eig_nested"],
                           "reference_eig_se": cand_row["eig_nested_se"],
+                          **reference[cand_row["name"]],
                           "sd_after": float(q_after.std()),
                           "realised": math.log(row["sd_before"] / q_after.std()),
                           **_diagnostics(after)}
@@ -184,6 +189,18 @@ def main(argv=None):
               f"{time.perf_counter() - start:.0f} s", flush=True)
         _write(rows, start, adapter, design, name, args)  # a cut-off run keeps its rows
     print(json.dumps(contraction_summary(rows) if len(rows) > 1 else rows, indent=2))
+
+
+def _is_reference(adapter, design, posterior, cands, k):
+    """The Laplace importance-sampling reference about the target of each candidate
+    (``TriaxialDesign.laplace_is``; the belief: the Gaussian of IS_BELIEF posterior draws),
+    as row entries by name."""
+    belief = adapter.belief(IS_BELIEF, np.random.default_rng(k), posterior)
+    out = adapter.laplace_is(cands, design.prediction, belief, IS_OUTER, IS_INNER,
+                             np.random.default_rng([k, 2]))
+    return {name: {"reference_is_eig": r.target.eig, "reference_is_eig_se": r.target.se,
+                   "reference_is_inner_ess": r.inner_ess, "reference_is_outcomes": r.n}
+            for name, r in out.items()}
 
 
 def _diagnostics(idata, suffix=""):
@@ -219,7 +236,8 @@ def _reference(args, adapter, design, by_name, study, sampler):
         assert all(math.isclose(truth[p], stored["truth"][p], rel_tol=1e-12) for p in truth)
         tests, _, _ = study.simulate(truth, rng)
         if args.only is None or k in args.only:
-            rows.append(_replay(k, stored, tests, args, adapter, design, study, sampler))
+            rows.append(_replay(k, stored, tests, args, adapter, design, by_name, study,
+                                sampler))
             print(k, json.dumps(rows[-1]), f"{time.perf_counter() - start:.0f} s", flush=True)
             OUT.mkdir(parents=True, exist_ok=True)
             (OUT / f"design_check_rockfill_reference_{seed}{suffix}.json").write_text(
@@ -230,7 +248,7 @@ def _reference(args, adapter, design, by_name, study, sampler):
             _simulate(study, by_name[stored[label]["candidate"]], truth, rng)
 
 
-def _replay(k, stored, tests, args, adapter, design, study, sampler):
+def _replay(k, stored, tests, args, adapter, design, by_name, study, sampler):
     """One replayed truth's row: the first calibration again, and the design from it at
     the run's and at the reference's number of draws."""
     from bayesgran.design.plan import rank_candidates
@@ -244,6 +262,8 @@ def _replay(k, stored, tests, args, adapter, design, study, sampler):
             nuts = study.calibrate((tests, [], []), replace(sampler, method="nuts"))
         row["sd_before_nuts"] = float(_predicted_q(adapter, design.prediction, nuts).std())
         row.update(_diagnostics(nuts, "_nuts"))
+    ends = [by_name[stored[label]["candidate"]] for label in ("top", "bottom")]
+    reference = _is_reference(adapter, design, before, ends, k)
     for draws in (design.draws, args.reference_draws):
         belief = adapter.belief(draws, np.random.default_rng(k), before)
         table = rank_candidates(replace(design, draws=draws), adapter, belief)
@@ -252,6 +272,7 @@ def _replay(k, stored, tests, args, adapter, design, study, sampler):
             r = by_row[stored[label]["candidate"]]
             row.setdefault(label, {"candidate": r["name"], "realised": stored[label]["realised"],
                                    "stored_eig": stored[label]["predicted_eig"]})
+            row[label].update(reference[r["name"]])
             row[label][f"draws_{draws}"] = {
                 key: r[key] for key in ("eig", "eig_se", "eig_nested", "eig_nested_se",
                                         "nested_inner_ess", "nested_reliable")}

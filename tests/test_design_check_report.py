@@ -56,6 +56,24 @@ def test_contraction_summary_matches_hand_computed_means_and_se():
     assert lead["truths_where_top_contracts_more"] == 3 and lead["truths"] == 4
 
 
+def test_contraction_summary_sets_the_importance_sampling_reference_beside_both():
+    """With ``reference_is_eig`` in every row: realised and predicted minus it, by hand;
+    without it in one row: no such entry."""
+    rows, t = _rows(), np.array(TRUTHS)
+    ref = np.array([1.0, 0.8, 0.3, 1.1])
+    for r, v in zip(rows, ref):
+        r["top"]["reference_is_eig"] = v
+    top = contraction_summary(rows)["top"]
+    assert top["reference_is_mean"] == pytest.approx(ref.mean())
+    assert (top["realised_minus_reference_is_mean"],
+            top["realised_minus_reference_is_se"]) == pytest.approx(_mean_se(t[:, 2] - ref))
+    assert (top["predicted_minus_reference_is_mean"],
+            top["predicted_minus_reference_is_se"]) == pytest.approx(_mean_se(t[:, 1] - ref))
+    del rows[0]["top"]["reference_is_eig"]
+    assert "reference_is_mean" not in contraction_summary(rows)["top"]
+    assert "reference_is_mean" not in contraction_summary(rows)["bottom"]
+
+
 def test_a_truth_where_the_bottom_contracts_more_is_not_counted(tmp_path):
     lead = contraction_summary(_rows(TRUTHS[2:3] * 2))["top_minus_bottom_realised"]
     assert lead["truths_where_top_contracts_more"] == 0 and lead["mean"] < 0

@@ -236,3 +236,44 @@ def test_rockfill_design_ranks_compression_for_n_and_lam_and_not_for_g0(tmp_path
     assert eig["drained"]["rank"] == 1
     for r in eig.values():
         assert np.isfinite(r["eig_all_nested"]) and r["failed_draws"] == 0
+
+
+def test_candidate_jacobian_is_the_derivative_of_its_outcome():
+    """``_jacobian`` (used by the Laplace importance-sampling reference) against central
+    differences of ``_outcomes``, in the same order of points, for a shear, an isotropic
+    and an oedometer candidate."""
+    adapter = _adapter()
+    cands = [TriaxialCandidate("u", "undrained", 2000.0, 0.35, 0.2, 6),
+             TriaxialCandidate("iso", "isotropic", 8000.0, 0.35, points=5),
+             TriaxialCandidate("oed", "oedometer", 5000.0, 0.35, points=5)]
+    lx = np.log(_truth(adapter))
+    at = {"noise": NOISE}
+    anchors = {"oed": adapter._oed_anchor(cands[2], Belief(lx[None], at))}
+    for c in cands:
+        def outcome(v, c=c):
+            return adapter._outcomes([c], Belief(v[None], at), anchors)[0][c.name][0]
+
+        want = _fd_jacobian(outcome, lx, h=1e-6)
+        got = adapter._jacobian(c, Belief(lx[None], at), anchors)[0]
+        np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6 * np.abs(want).max())
+
+
+@pytest.mark.slow
+def test_laplace_importance_sampling_agrees_with_laplace_where_the_test_is_nearly_linear():
+    """A belief of sd 0.02 in ln x about the truth: the simulations are nearly linear over
+    it, so the importance-sampling reference (its inner ESS near half of M) and the
+    Laplace EIG agree about q at 20 % in a drained test at 5 MPa, within 4 se."""
+    adapter = _adapter()
+    cand = TriaxialCandidate("d", "drained", 1000.0, 0.35, 0.2, 8)
+    prediction = {"kind": "drained", "p0_kPa": 5000.0, "e_init": 0.35, "axial_strain": 0.2}
+    rng = np.random.default_rng(0)
+    draws = np.log(_truth(adapter)) + 0.02 * rng.standard_normal((300, len(adapter.parameters)))
+    belief = Belief(draws, {"noise": NOISE})
+    got = adapter.laplace_is([cand], prediction, belief, 30, 20, np.random.default_rng(1))["d"]
+    info, _ = adapter.fisher([cand], belief)
+    from bayesgran.design.eig import laplace_eig
+    laplace = laplace_eig(info["d"], np.cov(draws.T),
+                          adapter.prediction_gradient(prediction, belief))
+    assert got.n == 30 and got.inner_ess > 5
+    assert abs(got.target.eig - laplace.eig) < 4 * math.hypot(got.target.se, laplace.se)
+    assert got.target.eig > 0.1

@@ -6,7 +6,9 @@ calibrates a first programme, ranks the candidates from that posterior, then run
 top- and the bottom-ranked candidate on the truth (simulated) and calibrates again. The
 rows it writes, one per truth, hold the sd of the target before (``sd_before``) and, for
 ``top`` and ``bottom``, the candidate's predicted EIG (``predicted_eig``, its Monte Carlo
-se ``predicted_eig_se``) and its realised contraction (``realised``).
+se ``predicted_eig_se``) and its realised contraction (``realised``), and where the
+check sets it, the Laplace importance-sampling reference about the target
+(``reference_is_eig``, :func:`~bayesgran.design.eig.laplace_is_eig`).
 """
 
 from __future__ import annotations
@@ -46,7 +48,10 @@ def contraction_summary(rows) -> dict:
         ``difference_se``); ``top_minus_bottom_realised``: the mean and se of the top
         candidate's realised lead over the bottom one, the number of truths where it is
         positive (``truths_where_top_contracts_more``) and of ``truths``. The se are nan
-        for a single truth.
+        for a single truth. Where every row's candidate has ``reference_is_eig``, also
+        its mean (``reference_is_mean``) and the means and se of realised minus it
+        (``realised_minus_reference_is_mean``, ``_se``) and of the predicted EIG minus
+        it (``predicted_minus_reference_is_mean``, ``_se``).
 
     Raises
     ------
@@ -64,6 +69,13 @@ def contraction_summary(rows) -> dict:
         summary[label] = {"predicted_mean": float(pred.mean()), "realised_mean": real_mean,
                           "realised_se": real_se, "difference_mean": diff_mean,
                           "difference_se": diff_se}
+        if all("reference_is_eig" in r[label] for r in rows):
+            ref = np.array([r[label]["reference_is_eig"] for r in rows], dtype=float)
+            summary[label]["reference_is_mean"] = float(ref.mean())
+            for name, values in (("realised", real), ("predicted", pred)):
+                mean, se = _mean_se(values - ref)
+                summary[label][f"{name}_minus_reference_is_mean"] = mean
+                summary[label][f"{name}_minus_reference_is_se"] = se
     gap = np.array([r["top"]["realised"] - r["bottom"]["realised"] for r in rows], dtype=float)
     gap_mean, gap_se = _mean_se(gap)
     summary["top_minus_bottom_realised"] = {

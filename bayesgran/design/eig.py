@@ -36,6 +36,21 @@ estimate is the mean over the outcomes of ``1/2 log(det C_before / det C_after)`
 estimator assumes, it is the EIG about the target; it is consistent as M grows (the
 weighted covariance is corrected for its O(1/ESS) bias; what is left is upward and
 small at an inner ESS of tens), tested against the linear-Gaussian closed form.
+
+Reference where the test teaches much (:func:`laplace_is_eig`): drawn from the belief,
+almost no inner draw lies where the posterior after an informative outcome is (inner
+ESS of a few), and both nested estimates above are biased upward. With Laplace
+importance sampling (Beck, Dia, Espath, Long and Tempone 2018, Comput. Methods Appl.
+Mech. Eng. 334) the belief is taken Gaussian, N(mean, Sigma), as the Laplace estimator
+takes it, and the inner draws for outcome y_n of outer draw theta_n come from a proposal
+near the posterior after it (:func:`laplace_is_eig`: a Gauss-Newton step from theta_n,
+its covariance 1.5 (Sigma^-1 + F(theta_n))^-1), with a share of
+draws from the belief itself (defensive importance sampling, Hesterberg 1995: no weight
+exceeds 1 / that share times a plain nested one's), weighted by likelihood x belief /
+proposal. The test is not linearised (its simulations are exact), so the estimate
+differs from the Laplace one by the linearisation of the test and of the target over
+the posterior's spread; it is a reference for the Laplace estimator, not for a belief
+far from Gaussian.
 """
 
 from __future__ import annotations
@@ -47,7 +62,8 @@ import numpy as np
 from scipy.special import logsumexp
 
 __all__ = ["EIGEstimate", "INNER_ESS_MIN", "laplace_eig", "laplace_eig_values",
-           "nested_mc_eig", "nested_mc_eig_gaussian", "linear_gaussian_eig", "weighted_cov"]
+           "laplace_is_eig", "nested_mc_eig", "nested_mc_eig_gaussian", "linear_gaussian_eig",
+           "weighted_cov"]
 
 
 @dataclass(frozen=True)
@@ -263,6 +279,116 @@ def nested_mc_eig_gaussian(mean: np.ndarray, sd: np.ndarray, n_outer: int, n_inn
         if about is not None:
             about.add(ll, inner)
     return _nested_result(values, ess, n_inner, about)
+
+
+DEFENSIVE = 0.1
+"""The share of a Laplace importance sampler's inner draws taken from the belief."""
+
+PROPOSAL_INFLATION = 1.5
+"""A Laplace importance sampler's proposal covariance over the linearised posterior's."""
+
+
+def laplace_is_eig(mean: np.ndarray, cov: np.ndarray, curves: Callable, jacobian: Callable,
+                   n_outer: int, n_inner: int, rng, n_before: int = 1000) -> EIGEstimate:
+    """Nested Monte Carlo EIG with Laplace importance sampling (module docstring) of a test
+    whose outcome is Gaussian about a simulation, for the belief N(mean, cov).
+
+    The proposal for outcome y = f(theta_n) + sd z is centred at one Gauss-Newton step
+    from theta_n towards the posterior's mode, ``m = theta_n + C (J_w' z - Sigma^-1
+    (theta_n - mean))`` with ``C = (Sigma^-1 + J_w' J_w)^-1`` and ``J_w = J / sd``, and
+    has covariance :data:`PROPOSAL_INFLATION` C (exact for a linear model, where the
+    inner ESS is then about half of M in ten dimensions).
+
+    Parameters
+    ----------
+    mean : array (p,)
+    cov : array (p, p)
+        The belief, in the coordinates of the simulations (e.g. log parameters).
+    curves : callable
+        ``curves(thetas (k, p)) -> (y (k, n), sd (k, n), g (k, d) or None)``: the test's
+        simulated outcome and noise sd at each theta, and the target's values there
+        (None: no target); a row whose simulation fails is not finite.
+    jacobian : callable
+        ``jacobian(thetas (k, p)) -> (k, n, p)``: d y / d theta.
+    n_outer, n_inner : int
+        Outcomes N (outer draws from the belief) and inner draws M per outcome.
+    n_before : int
+        Belief draws for the target's covariance before the test (with a target).
+
+    Returns
+    -------
+    EIGEstimate
+        About all parameters, with ``target`` about g (the mean over outcomes of
+        ``1/2 log(det C_before / det C_after)``; its se includes the error of C_before,
+        by a Bayesian bootstrap of the n_before draws). ``n``: the outcomes whose
+        simulation succeeded. An inner draw whose simulation fails has weight 0.
+    """
+    from scipy.stats import multivariate_normal
+
+    mean, cov = np.asarray(mean, float), np.asarray(cov, float)
+    belief = multivariate_normal(mean, cov)
+    precision = np.linalg.inv(cov)
+    outer = belief.rvs(n_outer, random_state=rng).reshape(n_outer, -1)
+    y0, sd0, g0 = curves(outer)
+    jac = jacobian(outer)
+    keep = _finite_rows(y0, sd0, jac, *(() if g0 is None else (g0,)))
+    n_near = n_inner - int(round(DEFENSIVE * n_inner))
+    values, ess, terms = [], [], []
+    about = None if g0 is None else _target_before(curves, belief, n_before, rng)
+    for i in np.flatnonzero(keep):
+        z = rng.standard_normal(y0.shape[1])
+        white = jac[i] / sd0[i][:, None]
+        post = np.linalg.inv(precision + white.T @ white)
+        centre = outer[i] + post @ (white.T @ z - precision @ (outer[i] - mean))
+        near = multivariate_normal(centre, PROPOSAL_INFLATION * post)
+        thetas = np.vstack([near.rvs(n_near, random_state=rng).reshape(n_near, -1),
+                            belief.rvs(n_inner - n_near,
+                                       random_state=rng).reshape(-1, mean.size)])
+        log_q = np.logaddexp(np.log(n_near / n_inner) + near.logpdf(thetas),
+                             np.log(1 - n_near / n_inner) + belief.logpdf(thetas))
+        y = y0[i] + sd0[i] * z
+        ym, sdm, gm = curves(thetas)
+        ok = _finite_rows(ym, sdm, *(() if gm is None else (gm,)))
+        log_w = _gaussian_ll(y, ym[ok], sdm[ok]) + belief.logpdf(thetas[ok]) - log_q[ok]
+        values.append(_gaussian_ll(y, y0[i:i + 1], sd0[i:i + 1])[0]
+                      - (logsumexp(log_w) - np.log(n_inner)))
+        ess.append(_inner_ess(log_w))
+        if about is not None:
+            g = np.asarray(gm, float).reshape(len(thetas), -1)[ok]
+            terms.append(0.5 * (about[0] - _weighted_logdet(log_w, g, about[2])))
+    values = np.asarray(values)
+    method = f"nested Monte Carlo, Laplace importance sampling (M = {n_inner})"
+    target = None
+    if about is not None:
+        terms = np.asarray(terms)
+        se = np.hypot(terms.std(ddof=1) / np.sqrt(terms.size), about[1])
+        target = EIGEstimate(float(terms.mean()), float(se), method + ", target",
+                             terms.size, float(np.median(ess)))
+    return EIGEstimate(float(values.mean()), float(values.std(ddof=1) / np.sqrt(values.size)),
+                       method, values.size, float(np.median(ess)), target)
+
+
+def _finite_rows(*arrays) -> np.ndarray:
+    return np.all([np.all(np.isfinite(np.asarray(a, float).reshape(len(a), -1)), axis=1)
+                   for a in arrays], axis=0)
+
+
+def _gaussian_ll(y, means, sds) -> np.ndarray:
+    """log N(y; means_k, sds_k) summed over the outcome's points, (k,)."""
+    return -0.5 * np.sum(((y - means) / sds) ** 2 + np.log(2 * np.pi * sds ** 2), axis=1)
+
+
+def _target_before(curves, belief, n_before, rng, bootstrap=200):
+    """(log det of the target's covariance at n_before belief draws, its Bayesian
+    bootstrap sd halved (the se it adds to every term), the variance floor)."""
+    draws = belief.rvs(n_before, random_state=rng).reshape(n_before, -1)
+    g = curves(draws)[2]
+    g = np.asarray(g, float).reshape(n_before, -1)
+    g = g[_finite_rows(g)]
+    cov = np.atleast_2d(np.cov(g.T))
+    weights = rng.dirichlet(np.ones(len(g)), size=bootstrap)
+    spread = 0.5 * np.linalg.slogdet(weighted_cov(g, weights))[1].std(ddof=1)
+    return float(np.linalg.slogdet(cov)[1]), float(spread), 1e-12 * np.diag(cov)
 
 
 def linear_gaussian_eig(design: np.ndarray, noise_sd, cov: np.ndarray, target=None) -> float:

@@ -27,6 +27,10 @@ Nested Monte Carlo reuses one forward simulation of every candidate at each beli
 draw: an outcome is a draw's curves plus Gaussian noise, and p(outcome | theta_m) is
 Gaussian about draw m's curves (:func:`~bayesgran.design.eig.nested_mc_eig_gaussian`).
 A draw whose simulation of a candidate fails is left out of that candidate's averages.
+Where a candidate teaches much, that reuse leaves a few inner draws near an outcome's
+posterior; :meth:`TriaxialDesign.laplace_is` is the reference there
+(:func:`~bayesgran.design.eig.laplace_is_eig`: the belief taken Gaussian, every inner
+draw simulated, n_outer x n_inner simulations a candidate).
 """
 
 from __future__ import annotations
@@ -281,9 +285,10 @@ class TriaxialDesign:
         p = cm.k0_mean_stress(ISO_P_MIN_KPA, oedometer_k0({"M": M}, self.spec))
         return float(cm.icl_void_ratio(p, cm.icl_pressure(c.e_init, N, lam), N, lam))
 
-    def _oed_draws(self, c, belief, jacobian: bool):
+    def _oed_draws(self, c, belief, jacobian: bool, anchor=None):
         """(e or de/d ln x, ok) of an oedometer candidate at every draw, (S, n) or
-        (S, n, p) and (S,); ok: finite, anchor below the draw's LCL."""
+        (S, n, p) and (S,); ok: finite, anchor below the draw's LCL. ``anchor``: the
+        void ratio held at the first vertical stress (default: at ``belief``'s mean)."""
         from .._jax import jax
 
         def make():
@@ -292,7 +297,8 @@ class TriaxialDesign:
                                     in_axes=(0, None)))
 
         fn = self._jit(("oed", c, jacobian), make)
-        y, margin = (np.asarray(a) for a in fn(belief.draws, self._oed_anchor(c, belief)))
+        anchor = self._oed_anchor(c, belief) if anchor is None else anchor
+        y, margin = (np.asarray(a) for a in fn(belief.draws, anchor))
         return y, (margin > 0) & np.all(np.isfinite(y.reshape(len(y), -1)), axis=1)
 
     def shear_fisher(self, shear, belief):
@@ -322,8 +328,6 @@ class TriaxialDesign:
     def fisher(self, cands, belief):
         """Fisher information (S, p, p) of each candidate at each draw, and the draws at
         which its simulation succeeded."""
-        from .._jax import jax
-
         noise = belief.extra["noise"]
         S, p = belief.draws.shape
         out = {c.name: np.zeros((S, p, p)) for c in cands}
@@ -335,11 +339,8 @@ class TriaxialDesign:
                 out[c.name], ok[c.name] = info[:, t], good[:, t]
         for c in cands:
             if c.kind == "isotropic":
-                jac_fn = self._jit(("iso", c), lambda c=c: jax.jit(jax.jacfwd(
-                    self._iso_curve(c))))
-                for s, lx in enumerate(belief.draws):
-                    j = np.asarray(jac_fn(lx))
-                    out[c.name][s] = j.T @ j / noise["sigma_e"] ** 2
+                jac = self._jacobian(c, belief)
+                out[c.name] = np.einsum("sni,snj->sij", jac, jac) / noise["sigma_e"] ** 2
             elif c.kind == "oedometer":
                 jac, ok[c.name] = self._oed_draws(c, belief, True)
                 info = np.einsum("sni,snj->sij", jac, jac) / noise["sigma_e"] ** 2
@@ -377,8 +378,19 @@ class TriaxialDesign:
     def nested(self, cands, belief, n_outer, n_inner, rng, target=None):
         """Nested Monte Carlo EIG of each candidate from one forward simulation per draw
         (about all parameters, and about ``target``, its values at the draws)."""
-        from .._jax import jax
         from .eig import nested_mc_eig_gaussian
+
+        means, sds, good = self._outcomes(cands, belief)
+        return {c.name: nested_mc_eig_gaussian(
+            means[c.name][good[c.name]], sds[c.name][good[c.name]], n_outer, n_inner, rng,
+            target=None if target is None else np.asarray(target)[good[c.name]])
+            for c in cands}
+
+    def _outcomes(self, cands, belief, anchors=None):
+        """Each candidate's simulated outcome and its noise sd at every draw, (S, n), and
+        the draws at which its simulation succeeded (S,), by name; ``anchors``: an
+        oedometer candidate's anchor void ratio by name (default: at ``belief``'s mean)."""
+        from .._jax import jax
 
         noise = belief.extra["noise"]
         x_all = np.exp(belief.draws)
@@ -402,10 +414,63 @@ class TriaxialDesign:
                 means[c.name] = np.stack([np.asarray(e_fn(lx)) for lx in belief.draws])
                 good[c.name] = np.all(np.isfinite(means[c.name]), axis=1)
             elif c.kind == "oedometer":
-                means[c.name], good[c.name] = self._oed_draws(c, belief, False)
+                means[c.name], good[c.name] = self._oed_draws(
+                    c, belief, False, None if anchors is None else anchors[c.name])
             if c.kind in COMPRESSION_KINDS:
                 sds[c.name] = np.full_like(means[c.name], noise["sigma_e"])
-        return {c.name: nested_mc_eig_gaussian(
-            means[c.name][good[c.name]], sds[c.name][good[c.name]], n_outer, n_inner, rng,
-            target=None if target is None else np.asarray(target)[good[c.name]])
-            for c in cands}
+        return means, sds, good
+
+    def _jacobian(self, c, belief, anchors=None):
+        """d outcome / d ln x of one candidate at every draw, (S, n, p), in the order of
+        :meth:`_outcomes`' outcome; NaN at a draw whose simulation fails."""
+        from .._jax import jax
+
+        if c.kind == "isotropic":
+            jac_fn = self._jit(("iso", c), lambda: jax.jit(jax.jacfwd(self._iso_curve(c))))
+            return np.stack([np.asarray(jac_fn(lx)) for lx in belief.draws])
+        if c.kind == "oedometer":
+            jac, ok = self._oed_draws(c, belief, True,
+                                      None if anchors is None else anchors[c.name])
+            return np.where(ok[:, None, None], jac, np.nan)
+        prog, sim = self._simulator([c], True)
+        out = []
+        for x in np.exp(belief.draws):
+            _, status, jac = (np.asarray(a) for a in sim(x))
+            jac = (jac[:2, 0][:, prog.mask[0]] * x).reshape(-1, x.size)
+            out.append(jac if status[0] == 0 else np.full_like(jac, np.nan))
+        return np.stack(out)
+
+    def laplace_is(self, cands, prediction, belief, n_outer, n_inner, rng):
+        """Nested Monte Carlo EIG with Laplace importance sampling
+        (:func:`~bayesgran.design.eig.laplace_is_eig`) of each candidate, about all
+        parameters and about the prediction, the belief taken Gaussian (its draws' mean
+        and covariance in ln x). Each inner draw is simulated (the candidate and the
+        prediction's test): n_outer x n_inner simulations a candidate."""
+        from .eig import laplace_is_eig
+        from .plan import Belief
+
+        probe = TriaxialCandidate("prediction", prediction["kind"], prediction["p0_kPa"],
+                                  prediction["e_init"], prediction["axial_strain"], 1)
+        anchors = {c.name: self._oed_anchor(c, belief) for c in cands
+                   if c.kind == "oedometer"}
+
+        def at(thetas):
+            return Belief(np.asarray(thetas, float), belief.extra)
+
+        def curves(c):
+            def run(thetas):
+                both = [c, probe] if c.kind not in COMPRESSION_KINDS else [c]
+                means, sds, good = self._outcomes(both, at(thetas), anchors)
+                if probe.name not in means:
+                    q, _, ok = self._outcomes([probe], at(thetas))
+                    means, good = {**means, **q}, {**good, **ok}
+                fail = ~(good[c.name] & good[probe.name])
+                y = np.where(fail[:, None], np.nan, means[c.name])
+                return y, sds[c.name], np.where(fail, np.nan, means[probe.name][:, 0])
+            return run
+
+        mean, cov = belief.draws.mean(axis=0), np.cov(belief.draws.T)
+        return {c.name: laplace_is_eig(mean, cov, curves(c),
+                                       lambda thetas, c=c: self._jacobian(c, at(thetas),
+                                                                          anchors),
+                                       n_outer, n_inner, rng) for c in cands}
