@@ -458,12 +458,15 @@ class TriaxialDesign:
             return Belief(np.asarray(thetas, float), belief.extra)
 
         def curves(c):
+            """thetas -> (the candidate's outcome, its sd, q of the prediction's test);
+            a shear candidate and the prediction's test in one programme."""
             def run(thetas):
-                both = [c, probe] if c.kind not in COMPRESSION_KINDS else [c]
-                means, sds, good = self._outcomes(both, at(thetas), anchors)
-                if probe.name not in means:
-                    q, _, ok = self._outcomes([probe], at(thetas))
-                    means, good = {**means, **q}, {**good, **ok}
+                if c.kind in COMPRESSION_KINDS:
+                    means, sds, good = self._outcomes([c], at(thetas), anchors)
+                    q, _, q_good = self._outcomes([probe], at(thetas))
+                    means, good = {**means, **q}, {**good, **q_good}
+                else:
+                    means, sds, good = self._outcomes([c, probe], at(thetas))
                 fail = ~(good[c.name] & good[probe.name])
                 y = np.where(fail[:, None], np.nan, means[c.name])
                 return y, sds[c.name], np.where(fail, np.nan, means[probe.name][:, 0])
