@@ -1,7 +1,7 @@
 """Does the top-ranked triaxial candidate teach what the design predicted? (issue 19, item 3)
 
     python benchmarks/design_check_rockfill.py [--truths 10] [--design-draws 60] [--seed 2027]
-        [--method nuts [--chains 2]]
+        [--method nuts [--chains 2]] [--prior truths]
     python benchmarks/design_check_rockfill.py --merge A.json B.json   # truths of two runs
     python benchmarks/design_check_rockfill.py --reference A.json [--reference-draws 200]
         [--before-nuts] [--only K ...]
@@ -28,6 +28,12 @@ calibration falls back to NUTS (Pareto k > 0.7) takes tens of minutes, so two se
 run side by side (one per core) and ``--merge`` pools their truths into the default JSON
 and its report. ``--method nuts`` calibrates every programme by NUTS (``..._nuts.json``):
 the first posteriors by Laplace + PSIS can be narrower than NUTS's in the target.
+``--prior truths`` calibrates with the distribution the truths are drawn from as the
+prior of the free parameters (LogNormal about the Changhe values, sigma 0.1;
+``..._truthprior.json``): the EIG is an average over the belief, and it is what a
+truth's realised contraction averages to only where the truths are draws from that
+belief. With the scene's priors (sigma 0.7-2.5 in ln x) the truths sit near the centre
+of a first posterior that spreads far along what two tests at 400 kPa leave open.
 
 ``--reference A.json`` replays a run's truths (the same random stream: the same data, the
 same first calibration) and plans again from each first posterior, with the run's
@@ -57,6 +63,15 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "reports" / "bench"
 NOISE = {"sigma_q": 0.02, "sigma_eps_v": 0.03, "sigma_u": 0.03, "sigma_e": 0.002}
 IS_BELIEF, IS_OUTER, IS_INNER = 1000, 100, 50   # the Laplace importance-sampling reference
+TRUTH_SPREAD = 0.1                                # sd of a truth's ln parameter (_truth)
+
+
+def _truth_priors(parameters):
+    """The distribution the truths are drawn from (_truth), as priors of ``parameters``."""
+    from bayesgran.constitutive import CHANGHE_ROCKFILL
+
+    return {p: {"dist": "LogNormal", "mu": math.log(getattr(CHANGHE_ROCKFILL, p)),
+                "sigma": TRUTH_SPREAD} for p in parameters}
 
 
 def _test(cand):
@@ -125,6 +140,9 @@ def main(argv=None):
     parser.add_argument("--method", choices=("laplace", "nuts"), default="laplace",
                         help="every calibration's method (default: the scene's Laplace + "
                              "PSIS, NUTS where Pareto k > 0.7)")
+    parser.add_argument("--prior", choices=("scene", "truths"), default="scene",
+                        help="the calibrations' prior of the free parameters: the scene's, "
+                             "or the truths' own distribution (LogNormal, sigma 0.1)")
     parser.add_argument("--chains", type=int, default=4,
                         help="NUTS chains of 600 tuning + 600 draws (2 at a time on 2 cores)")
     parser.add_argument("--merge", nargs="+", type=Path, metavar="JSON",
@@ -140,9 +158,13 @@ def main(argv=None):
     if args.merge:
         return _merge(args.merge)
     name = ("design_check_rockfill" + ("" if args.seed == 2027 else f"_{args.seed}")
-            + ("" if args.method == "laplace" else f"_{args.method}"))
+            + ("" if args.method == "laplace" else f"_{args.method}")
+            + ("" if args.prior == "scene" else "_truthprior"))
     scene = load_scene(ROOT / "models" / "rockfill_triaxial.toml")
     adapter = TriaxialDesign(scene, load_data(scene))
+    if args.prior == "truths":
+        adapter.spec = replace(adapter.spec, priors={**adapter.spec.priors,
+                                                     **_truth_priors(adapter.parameters)})
     design = read_candidates(ROOT / "models" / "design_rockfill.toml", adapter)
     design = replace(design, draws=args.design_draws)
     by_name = {c.name: c for c in design.candidates}
@@ -169,8 +191,8 @@ def main(argv=None):
         row = {"truth": truth, "sd_before": float(q_before.std()),
                "ranking": [r["name"] for r in ranked], **_diagnostics(before, "_before")}
         ends = (("top", ranked[0]), ("bottom", ranked[-1]))
-        reference = _is_reference(adapter, design, before,
-                                  [by_name[r["name"]] for _, r in ends], k)
+        # the top candidate's (the bottom's nested reference has an inner ESS near M)
+        reference = _is_reference(adapter, design, before, [by_name[ranked[0]["name"]]], k)
         for label, cand_row in ends:
             extra_tests, extra_iso = _simulate(study, by_name[cand_row["name"]], truth, rng)
             with quiet_sampling():
@@ -180,7 +202,7 @@ def main(argv=None):
                           "predicted_eig_se": cand_row["eig_se"],
                           "reference_eig": cand_row["eig_nested"],
                           "reference_eig_se": cand_row["eig_nested_se"],
-                          **reference[cand_row["name"]],
+                          **reference.get(cand_row["name"], {}),
                           "sd_after": float(q_after.std()),
                           "realised": math.log(row["sd_before"] / q_after.std()),
                           **_diagnostics(after)}
@@ -220,7 +242,7 @@ def _truth(adapter, rng):
     from bayesgran.constitutive import CHANGHE_ROCKFILL
 
     z = rng.standard_normal(len(adapter.parameters))
-    return {**{p: getattr(CHANGHE_ROCKFILL, p) * math.exp(0.1 * zi)
+    return {**{p: getattr(CHANGHE_ROCKFILL, p) * math.exp(TRUTH_SPREAD * zi)
                for p, zi in zip(adapter.parameters, z)}, **NOISE}
 
 
@@ -262,8 +284,7 @@ def _replay(k, stored, tests, args, adapter, design, by_name, study, sampler):
             nuts = study.calibrate((tests, [], []), replace(sampler, method="nuts"))
         row["sd_before_nuts"] = float(_predicted_q(adapter, design.prediction, nuts).std())
         row.update(_diagnostics(nuts, "_nuts"))
-    ends = [by_name[stored[label]["candidate"]] for label in ("top", "bottom")]
-    reference = _is_reference(adapter, design, before, ends, k)
+    reference = _is_reference(adapter, design, before, [by_name[stored["top"]["candidate"]]], k)
     for draws in (design.draws, args.reference_draws):
         belief = adapter.belief(draws, np.random.default_rng(k), before)
         table = rank_candidates(replace(design, draws=draws), adapter, belief)
@@ -272,7 +293,7 @@ def _replay(k, stored, tests, args, adapter, design, by_name, study, sampler):
             r = by_row[stored[label]["candidate"]]
             row.setdefault(label, {"candidate": r["name"], "realised": stored[label]["realised"],
                                    "stored_eig": stored[label]["predicted_eig"]})
-            row[label].update(reference[r["name"]])
+            row[label].update(reference.get(r["name"], {}))
             row[label][f"draws_{draws}"] = {
                 key: r[key] for key in ("eig", "eig_se", "eig_nested", "eig_nested_se",
                                         "nested_inner_ess", "nested_reliable")}
@@ -281,38 +302,44 @@ def _replay(k, stored, tests, args, adapter, design, by_name, study, sampler):
 
 def _write(rows, start, adapter, design, name, args):
     result = {"seconds": round(time.perf_counter() - start, 1), "seed": args.seed,
-              "method": args.method, "chains": args.chains,
+              "method": args.method, "chains": args.chains, "prior": args.prior,
               "target": adapter.describe_prediction(design.prediction),
               "summary": contraction_summary(rows) if len(rows) > 1 else None,
               "truths": rows}
     _save(result, name)
 
 
-def _save(result, name):
+def _save(result, name, report=False):
+    """``reports/bench/<name>.json``, and its report in ``reports/bench/<name>/`` for the
+    default run's name or with ``report``."""
     from bayesgran.report.design import build_check_report
 
     OUT.mkdir(parents=True, exist_ok=True)
     out = OUT / f"{name}.json"
     out.write_text(json.dumps(result, indent=2) + "\n")
-    if name == "design_check_rockfill":
-        build_check_report(out, OUT / "design_check_rockfill")
+    if report or name == "design_check_rockfill":
+        build_check_report(out, OUT / name)
 
 
 def _merge(paths):
-    """One file of the truths of several runs (their seconds summed: wall time of runs
-    side by side is less), as the default JSON and its report."""
+    """One file of the truths of several runs of one method and prior (their seconds
+    summed: wall time of runs side by side is less), and its report: the default JSON,
+    ``..._nuts`` and ``..._truthprior`` as the runs'."""
     runs = [json.loads(Path(p).read_text()) for p in paths]
-    methods = {run.get("method", "laplace") for run in runs}
-    if len(methods) > 1:
-        raise SystemExit(f"the runs calibrate by different methods {sorted(methods)}: "
-                         "merge the runs of one method")
+    kinds = {(run.get("method", "laplace"), run.get("prior", "scene")) for run in runs}
+    if len(kinds) > 1:
+        raise SystemExit(f"the runs differ in (method, prior) {sorted(kinds)}: merge the "
+                         "runs of one method and one prior")
+    (method, prior), = kinds
     rows = [dict(r, seed=run.get("seed", 2027)) for run in runs for r in run["truths"]]
     result = {"seconds": round(sum(run["seconds"] for run in runs), 1),
-              "seeds": [run.get("seed", 2027) for run in runs], "method": methods.pop(),
-              "target": runs[0]["target"],
+              "seeds": [run.get("seed", 2027) for run in runs], "method": method,
+              "prior": prior, "target": runs[0]["target"],
               "summary": contraction_summary(rows) if len(rows) > 1 else None,
               "truths": rows}
-    _save(result, "design_check_rockfill")
+    name = ("design_check_rockfill" + ("" if method == "laplace" else f"_{method}")
+            + ("" if prior == "scene" else "_truthprior"))
+    _save(result, name, report=True)
     print(json.dumps(result["summary"], indent=2))
 
 
