@@ -21,6 +21,8 @@ noise of ``data/make_triaxial.py``):
 
 The realised contraction is ``ln(sd_before / sd_after)`` of the predicted q over 200
 posterior draws (each simulated); for a Gaussian posterior its expectation is the EIG.
+``realised_mad`` is the same ratio of 1.4826 x the median absolute deviation, which a
+few far draws do not move.
 Writes ``reports/bench/design_check_rockfill.json`` (``..._<seed>.json`` for another
 ``--seed``: another series of truths) and its report
 ``reports/bench/design_check_rockfill/report.html`` after every truth. A truth whose
@@ -101,6 +103,12 @@ def _simulate(study, cand, truth, rng):
     one = replace(study, tests=(test,), isotropic=(), _forward=None)
     tests, _, _ = one.simulate(truth, rng)
     return tests, []
+
+
+def _mad_sd(q) -> float:
+    """1.4826 x the median absolute deviation of q: its sd where q is Gaussian, and not
+    moved by a few far draws (kPa)."""
+    return float(1.4826 * np.median(np.abs(q - np.median(q))))
 
 
 def _predicted_q(adapter, prediction, idata, n=200, seed=0):
@@ -189,6 +197,7 @@ def main(argv=None):
         ranked = sorted(table["candidates"], key=lambda r: r["rank"])
         q_before = _predicted_q(adapter, design.prediction, before)
         row = {"truth": truth, "sd_before": float(q_before.std()),
+               "mad_sd_before": _mad_sd(q_before),
                "ranking": [r["name"] for r in ranked], **_diagnostics(before, "_before")}
         ends = (("top", ranked[0]), ("bottom", ranked[-1]))
         # the top candidate's (the bottom's nested reference has an inner ESS near M)
@@ -205,6 +214,7 @@ def main(argv=None):
                           **reference.get(cand_row["name"], {}),
                           "sd_after": float(q_after.std()),
                           "realised": math.log(row["sd_before"] / q_after.std()),
+                          "realised_mad": math.log(row["mad_sd_before"] / _mad_sd(q_after)),
                           **_diagnostics(after)}
         rows.append(row)
         print(k, json.dumps({key: row[key] for key in ("sd_before", "top", "bottom")}),
