@@ -260,6 +260,9 @@ def _reference(args, adapter, design, by_name, study, sampler):
     """Replay a run's truths: plan again from each first posterior, with the nested
     reference about the target (module docstring)."""
     run = json.loads(args.reference.read_text())
+    if (run.get("method", "laplace"), run.get("prior", "scene")) != (args.method, args.prior):
+        raise SystemExit(f"{args.reference} was run with --method {run.get('method', 'laplace')}"
+                         f" --prior {run.get('prior', 'scene')}: replay it with those")
     seed = run.get("seed", 2027)
     suffix = "_nuts" * args.before_nuts + "".join(f"_{k}" for k in args.only or ())
     rng, rows, start = np.random.default_rng(seed), [], time.perf_counter()
