@@ -1,6 +1,6 @@
 """Does the top-ranked triaxial candidate teach what the design predicted? (issue 19, item 3)
 
-    python benchmarks/design_check_rockfill.py [--truths 10] [--design-draws 60] [--seed 2027]
+    python benchmarks/design_check_rockfill.py [--truths 4] [--design-draws 60] [--seed 2027]
         [--method nuts [--chains 2]] [--prior truths]
     python benchmarks/design_check_rockfill.py --merge A.json B.json   # truths of two runs
     python benchmarks/design_check_rockfill.py --reference A.json [--reference-draws 200]
@@ -27,8 +27,12 @@ Writes ``reports/bench/design_check_rockfill.json`` (``..._<seed>.json`` for ano
 ``--seed``: another series of truths) and its report
 ``reports/bench/design_check_rockfill/report.html`` after every truth. A truth whose
 calibration falls back to NUTS (Pareto k > 0.7) takes tens of minutes, so two series can
-run side by side (one per core) and ``--merge`` pools their truths into the default JSON
-and its report. ``--method nuts`` calibrates every programme by NUTS (``..._nuts.json``):
+run side by side (one per core) and ``--merge`` pools their truths into one JSON and its
+report (the default name, with ``_nuts`` or ``_truthprior`` as the runs'). One process
+runs 4-5 truths safely: each calibration compiles functions of its own, and at the 6th
+truth two series died on this machine's memory-mapping limit (``vm.max_map_count``
+65530, "LLVM ERROR: Unable to allocate section memory"); run more seeds instead.
+``--method nuts`` calibrates every programme by NUTS (``..._nuts.json``):
 the first posteriors by Laplace + PSIS can be narrower than NUTS's in the target.
 ``--prior truths`` calibrates with the distribution the truths are drawn from as the
 prior of the free parameters (LogNormal about the Changhe values, sigma 0.1;
