@@ -146,7 +146,8 @@ def main(argv=None):
     from bayesgran.study.triaxial import TriaxialAdapter
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--truths", type=int, default=10)
+    parser.add_argument("--truths", type=int, default=4,
+                        help="truths of this series (one process runs 4-5 safely)")
     parser.add_argument("--design-draws", type=int, default=60)
     parser.add_argument("--seed", type=int, default=2027, help="the series of truths")
     parser.add_argument("--method", choices=("laplace", "nuts"), default="laplace",
