@@ -354,6 +354,21 @@ def test_isotropic_fit_gives_no_start_where_the_icl_is_a_ridge():
     assert tx.isotropic_fit(prog, _icl_spec(truth)) == {}
 
 
+def test_isotropic_fit_gives_no_start_where_it_leaves_lam_open():
+    """Isotropic compression to 2 MPa of a rockfill with p_ICL = 11 MPa (the design
+    check's truth 2040/1), noise sd 0.002: the fit lands inside its bounds at lam = 1.7
+    (the truth 0.178), its sd in ln lam 70, so no start values; to 20 MPa at the same
+    noise lam is fixed to 0.11 in ln lam, and the fit is a start."""
+    truth = dict(CHANGHE_ROCKFILL._asdict(), N=1.8448, lam=0.1781)
+    short = _icl_programme(truth["N"], truth["lam"], 0.35, np.geomspace(50, 2000, 25),
+                           noise=0.002)
+    assert tx.isotropic_fit(short, _icl_spec(truth)) == {}
+    far = _icl_programme(truth["N"], truth["lam"], 0.35, np.geomspace(50, 20000, 25),
+                         noise=0.002)
+    fit = tx.isotropic_fit(far, _icl_spec(truth))
+    assert set(fit) == {"N", "lam"} and fit["lam"] == pytest.approx(truth["lam"], rel=0.3)
+
+
 def test_start_values_do_not_touch_the_model():
     """The ICL start goes to the optimiser, not to model.set_initval: PyMC's
     log-likelihood computation after sampling refuses models with set initial values.

@@ -187,11 +187,15 @@ def isotropic_fit(prog: Programme, spec: TriaxialSpec) -> dict[str, float]:
     those bounds.
 
     Returns ``{}`` (no start values: the optimiser starts from the priors) when the
-    fit ends on a bound. That is the case of tests that stay well below p_ICL: there
-    ``e ~ e_init (1 - lam p / p_ICL)``, so the data fix only lam / p_ICL, and the
-    least-squares solution runs along that ridge (measured on a rockfill recovery
-    replicate with p_ICL = 28 MPa and tests to 4 MPa: N = 3e76, lam = 12.3 without
-    bounds, which left every one of the 64 optimiser starts far from the posterior).
+    fit ends on a bound, or when it leaves lam uncertain by more than
+    :data:`ICL_FIT_SD_MAX` in ln lam (its linearised sd, from the residuals' rms). That
+    is the case of tests that stay well below p_ICL: there ``e ~ e_init (1 - lam p /
+    p_ICL)``, so the data fix only lam / p_ICL, and the least-squares solution runs
+    along that ridge (measured on a rockfill recovery replicate with p_ICL = 28 MPa and
+    tests to 4 MPa: N = 3e76, lam = 12.3 without bounds, which left every one of the 64
+    optimiser starts far from the posterior; in the design check, isotropic compression
+    to 2 MPa with p_ICL = 11 MPa: N = 3e8, lam = 1.7 inside the bounds, sd 70 in ln lam,
+    and every optimiser start ended 647 logp units below the mode at the truth).
     """
     from scipy.optimize import least_squares
 
@@ -221,10 +225,28 @@ def isotropic_fit(prog: Programme, spec: TriaxialSpec) -> dict[str, float]:
     grid = [(a, b) for a in np.arange(lower[0], upper[0] + 0.01, 0.25)
             for b in np.linspace(lower[1], upper[1], 40)]
     z0 = min(grid, key=lambda z: float(np.sum(resid(np.array(z)) ** 2)))
-    z = least_squares(resid, np.array(z0), bounds=(lower, upper)).x
+    fit = least_squares(resid, np.array(z0), bounds=(lower, upper))
+    z = fit.x
     if np.any(np.isclose(z, lower, rtol=0, atol=1e-6) | np.isclose(z, upper, rtol=0, atol=1e-6)):
         return {}
+    if "lam" in free and _ln_sd(fit)[1] > ICL_FIT_SD_MAX:   # z = (ln N, ln lam)
+        return {}
     return {n: float(np.exp(z[i])) for i, n in enumerate(("N", "lam")) if n in free}
+
+
+ICL_FIT_SD_MAX = 0.25
+"""The largest linearised sd of ln lam at which :func:`isotropic_fit` gives start values
+(measured: 0.04 on the Cambria sand data to 70 MPa, 0.11 on a rockfill test to 20 MPa;
+0.47 to 4 MPa and 70 to 2 MPa at the same noise, where the fits were 2.3 and 9 times
+lam)."""
+
+
+def _ln_sd(fit) -> np.ndarray:
+    """Linearised sds of a least-squares fit's parameters: the residuals' variance (n - 2
+    degrees of freedom) times the diagonal of (J'J)^+."""
+    dof = max(fit.fun.size - fit.x.size, 1)
+    var = float(fit.fun @ fit.fun) / dof
+    return np.sqrt(var * np.diag(np.linalg.pinv(fit.jac.T @ fit.jac)))
 
 
 def _isotropic_term(prog: Programme, params, sigma_e):
