@@ -237,8 +237,8 @@ def isotropic_fit(prog: Programme, spec: TriaxialSpec) -> dict[str, float]:
 ICL_FIT_SD_MAX = 0.25
 """The largest linearised sd of ln lam at which :func:`isotropic_fit` gives start values
 (measured: 0.04 on the Cambria sand data to 70 MPa, 0.11 on a rockfill test to 20 MPa;
-0.47 to 4 MPa and 70 to 2 MPa at the same noise, where the fits were 2.3 and 9 times
-lam)."""
+0.47 to 4 MPa and 70 to 2 MPa at the same noise, where the fits missed lam by factors
+of 2.3 and 10)."""
 
 
 def _ln_sd(fit) -> np.ndarray:
