@@ -118,13 +118,11 @@ def _mad_sd(q) -> float:
 def _predicted_q(adapter, prediction, idata, n=200, seed=0):
     """q of the prediction's test at n posterior draws (kPa)."""
     from bayesgran._jax import jax
-    from bayesgran.design.triaxial import TriaxialCandidate, candidate_programme
+    from bayesgran.design.triaxial import candidate_programme
     from bayesgran.inference.triaxial.simulator import make_forward
 
-    probe = TriaxialCandidate("prediction", prediction["kind"], prediction["p0_kPa"],
-                              prediction["e_init"], prediction["axial_strain"], 1)
     fwd = adapter._jit(("forward probe",), lambda: jax.jit(make_forward(
-        candidate_programme([probe]), adapter.spec)))
+        candidate_programme([adapter._probe(prediction)]), adapter.spec)))
     post = idata.posterior
     x = np.column_stack([post[p].values.ravel() for p in adapter.parameters])
     x = x[np.random.default_rng(seed).choice(len(x), n, replace=False)]

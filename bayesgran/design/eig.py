@@ -240,7 +240,7 @@ def _where_target_defined(target, *arrays):
     if target is None:
         return (*arrays, None)
     target = np.asarray(target, float)
-    keep = np.all(np.isfinite(target.reshape(len(target), -1)), axis=1)
+    keep = _finite_rows(target)
     return (*(a[keep] for a in arrays), target[keep])
 
 
@@ -323,10 +323,10 @@ def laplace_is_eig(mean: np.ndarray, cov: np.ndarray, curves: Callable, jacobian
         by a Bayesian bootstrap of the n_before draws). ``n``: the outcomes whose
         simulation succeeded. An inner draw whose simulation fails has weight 0.
     """
-    from scipy.stats import multivariate_normal
+    from scipy import stats
 
     mean, cov = np.asarray(mean, float), np.asarray(cov, float)
-    belief = multivariate_normal(mean, cov)
+    belief = stats.multivariate_normal(mean, cov)
     precision = np.linalg.inv(cov)
     outer = belief.rvs(n_outer, random_state=rng).reshape(n_outer, -1)
     y0, sd0, g0 = curves(outer)
@@ -340,17 +340,19 @@ def laplace_is_eig(mean: np.ndarray, cov: np.ndarray, curves: Callable, jacobian
         white = jac[i] / sd0[i][:, None]
         post = np.linalg.inv(precision + white.T @ white)
         centre = outer[i] + post @ (white.T @ z - precision @ (outer[i] - mean))
-        near = multivariate_normal(centre, PROPOSAL_INFLATION * post)
+        near = stats.multivariate_normal(centre, PROPOSAL_INFLATION * post)
         thetas = np.vstack([near.rvs(n_near, random_state=rng).reshape(n_near, -1),
                             belief.rvs(n_inner - n_near,
                                        random_state=rng).reshape(-1, mean.size)])
+        log_belief = belief.logpdf(thetas)
         log_q = np.logaddexp(np.log(n_near / n_inner) + near.logpdf(thetas),
-                             np.log(1 - n_near / n_inner) + belief.logpdf(thetas))
+                             np.log(1 - n_near / n_inner) + log_belief)
         y = y0[i] + sd0[i] * z
         ym, sdm, gm = curves(thetas)
         ok = _finite_rows(ym, sdm, *(() if gm is None else (gm,)))
-        log_w = _gaussian_ll(y, ym[ok], sdm[ok]) + belief.logpdf(thetas[ok]) - log_q[ok]
-        values.append(_gaussian_ll(y, y0[i:i + 1], sd0[i:i + 1])[0]
+        log_w = (stats.norm.logpdf(y, ym[ok], sdm[ok]).sum(axis=1) + log_belief[ok]
+                 - log_q[ok])
+        values.append(stats.norm.logpdf(y, y0[i], sd0[i]).sum()
                       - (logsumexp(log_w) - np.log(n_inner)))
         ess.append(_inner_ess(log_w))
         if about is not None:
@@ -371,11 +373,6 @@ def laplace_is_eig(mean: np.ndarray, cov: np.ndarray, curves: Callable, jacobian
 def _finite_rows(*arrays) -> np.ndarray:
     return np.all([np.all(np.isfinite(np.asarray(a, float).reshape(len(a), -1)), axis=1)
                    for a in arrays], axis=0)
-
-
-def _gaussian_ll(y, means, sds) -> np.ndarray:
-    """log N(y; means_k, sds_k) summed over the outcome's points, (k,)."""
-    return -0.5 * np.sum(((y - means) / sds) ** 2 + np.log(2 * np.pi * sds ** 2), axis=1)
 
 
 def _target_before(curves, belief, n_before, rng, bootstrap=200):

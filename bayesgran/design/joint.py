@@ -208,11 +208,6 @@ class JointDesign(TriaxialDesign):
         return (f"lambda_p after a {p['kind']} test at p0 = {p['p0_kPa']:g} kPa, e_init = "
                 f"{p['e_init']:g}, to {100 * p['axial_strain']:g} % axial strain")
 
-    def _probe(self, p):
-        """The prediction's test, to its axial strain in one step."""
-        return TriaxialCandidate("prediction", p["kind"], p["p0_kPa"], p["e_init"],
-                                 p["axial_strain"], 1)
-
     def prediction_gradient(self, prediction, belief):
         if prediction["name"] != "lambda_p":
             grads = super().prediction_gradient(prediction, self._triaxial(belief))

@@ -354,11 +354,15 @@ class TriaxialDesign:
             self._last = (key, compute())
         return self._last[1]
 
+    def _probe(self, p):
+        """The prediction's test, to its axial strain in one step."""
+        return TriaxialCandidate("prediction", p["kind"], p["p0_kPa"], p["e_init"],
+                                 p["axial_strain"], 1)
+
     def _predicted(self, prediction, belief):
         """(q (S,) in kPa, dq/d ln x (S, p)) of the prediction's test at its axial strain;
         NaN at a draw whose simulation fails."""
-        probe = TriaxialCandidate("prediction", prediction["kind"], prediction["p0_kPa"],
-                                  prediction["e_init"], prediction["axial_strain"], 1)
+        probe = self._probe(prediction)
         _, good, end, d_end = self._once(
             ("q", tuple(sorted(prediction.items())), belief.draws.tobytes()),
             lambda: self.shear_fisher([probe], belief))
@@ -449,8 +453,7 @@ class TriaxialDesign:
         from .eig import laplace_is_eig
         from .plan import Belief
 
-        probe = TriaxialCandidate("prediction", prediction["kind"], prediction["p0_kPa"],
-                                  prediction["e_init"], prediction["axial_strain"], 1)
+        probe = self._probe(prediction)
         anchors = {c.name: self._oed_anchor(c, belief) for c in cands
                    if c.kind == "oedometer"}
 
